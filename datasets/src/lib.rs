@@ -1,0 +1,8 @@
+//! Poses, camera conventions, the EPIC-KITCHENS / EPIC-Fields / hand readers, curation into a
+//! training dataset, action representations, the on-disk dataset format and the synthetic
+//! human-video generator.
+
+pub mod action;
+pub mod camera;
+pub mod error;
+pub mod pose;
