@@ -1,0 +1,520 @@
+//! A z-buffered triangle rasterizer: RGB, camera-z depth and a per-pixel label map from one
+//! camera.
+//!
+//! Conventions: the camera is OpenCV (x right, y down, z forward) and the pixel `(x, y)` covers
+//! `[x, x+1) × [y, y+1)`, so its centre is `(x + 0.5, y + 0.5)` — the convention of
+//! [`Intrinsics::project`], so that unprojecting a pixel centre with its depth lands on the
+//! surface. Lens distortion is applied per *vertex* (triangle interiors are filled linearly in the
+//! distorted image): exact for a pinhole camera, a close approximation for the small distortion
+//! of EPIC cameras and small triangles, and wrong for vertices far outside the field of view of a
+//! strongly distorted lens. Triangles are clipped against a near plane, drawn two-sided, and
+//! shaded flat (Lambert per triangle) with textures evaluated per pixel in a deferred pass, so
+//! each visible pixel is textured once whatever the overdraw.
+
+use image::{Rgb as Pixel, RgbImage};
+use nalgebra::{Point2, Point3, Vector3};
+
+use super::lighting::Lighting;
+use super::mesh::{LABEL_BACKGROUND, Material, Mesh, dominant_plane_axes};
+use super::texture::Rgb;
+use crate::camera::Intrinsics;
+use crate::pose::Pose;
+
+/// A row-major 2-D buffer, one value per pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plane<T> {
+    width: u32,
+    height: u32,
+    data: Vec<T>,
+}
+
+impl<T: Copy> Plane<T> {
+    pub fn filled(width: u32, height: u32, value: T) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![value; width as usize * height as usize],
+        }
+    }
+
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// The value at pixel `(x, y)`; `None` outside the image.
+    pub fn get(&self, x: u32, y: u32) -> Option<T> {
+        (x < self.width && y < self.height).then(|| self.data[self.index(x, y)])
+    }
+
+    /// All values, row by row.
+    pub fn as_slice(&self) -> &[T] {
+        &self.data
+    }
+
+    fn index(&self, x: u32, y: u32) -> usize {
+        y as usize * self.width as usize + x as usize
+    }
+}
+
+/// Camera-frame z in metres per pixel; `f32::INFINITY` where nothing was drawn.
+pub type DepthMap = Plane<f32>;
+/// The [`Material::label`] of the surface seen at each pixel; [`LABEL_BACKGROUND`] where none.
+pub type LabelMap = Plane<u16>;
+
+/// One rendered view.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub rgb: RgbImage,
+    pub depth: DepthMap,
+    pub labels: LabelMap,
+    /// The camera it was rendered with.
+    pub camera: Intrinsics,
+}
+
+/// A pixel lifted to 3-D with its depth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CloudPoint {
+    pub pixel: [u32; 2],
+    /// In the camera frame, metres.
+    pub point: Point3<f64>,
+    pub rgb: [u8; 3],
+    pub label: u16,
+}
+
+impl Frame {
+    /// The camera-frame point seen at the centre of pixel `(x, y)`; `None` for background or
+    /// outside the image.
+    pub fn camera_point(&self, x: u32, y: u32) -> Option<Point3<f64>> {
+        let z = self.depth.get(x, y)?;
+        z.is_finite().then(|| {
+            let centre = Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5);
+            self.camera.unproject(&centre, f64::from(z))
+        })
+    }
+
+    /// Every `stride`-th pixel (in x and y) that sees a surface, lifted to the camera frame.
+    pub fn point_cloud(&self, stride: u32) -> Vec<CloudPoint> {
+        let stride = stride.max(1);
+        let mut cloud = Vec::new();
+        for y in (0..self.depth.height()).step_by(stride as usize) {
+            for x in (0..self.depth.width()).step_by(stride as usize) {
+                if let Some(point) = self.camera_point(x, y) {
+                    cloud.push(CloudPoint {
+                        pixel: [x, y],
+                        point,
+                        rgb: self.rgb.get_pixel(x, y).0,
+                        label: self.labels.get(x, y).unwrap_or(LABEL_BACKGROUND),
+                    });
+                }
+            }
+        }
+        cloud
+    }
+}
+
+/// Rasterizer options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderSettings {
+    /// Geometry closer than this camera z (metres) is clipped away.
+    pub near: f64,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self { near: 0.01 }
+    }
+}
+
+/// Renders `meshes` (all in the world frame) seen by a camera with intrinsics `camera` at pose
+/// `t_cw` (world → camera).
+pub fn render(meshes: &[&Mesh], lighting: &Lighting, camera: &Intrinsics, t_cw: &Pose) -> Frame {
+    render_with(meshes, lighting, camera, t_cw, &RenderSettings::default())
+}
+
+/// [`render`] with explicit settings.
+pub fn render_with(
+    meshes: &[&Mesh],
+    lighting: &Lighting,
+    camera: &Intrinsics,
+    t_cw: &Pose,
+    settings: &RenderSettings,
+) -> Frame {
+    let camera_centre = t_cw.inverse() * Point3::origin();
+    let mut screen = Vec::new();
+    for mesh in meshes {
+        for t in 0..mesh.triangles.len() {
+            set_up_triangle(
+                mesh,
+                t,
+                lighting,
+                camera,
+                t_cw,
+                &camera_centre,
+                settings,
+                &mut screen,
+            );
+        }
+    }
+    let (width, height) = (camera.width, camera.height);
+    let mut depth = DepthMap::filled(width, height, f32::INFINITY);
+    let mut owner = Plane::filled(width, height, u32::MAX);
+    for (k, tri) in screen.iter().enumerate() {
+        rasterize(tri, k as u32, &mut depth, &mut owner);
+    }
+    let (rgb, labels) = shade(&screen, &owner, lighting);
+    Frame {
+        rgb,
+        depth,
+        labels,
+        camera: *camera,
+    }
+}
+
+/// A clipped, projected triangle ready to fill. Barycentric weights are affine in the pixel
+/// position: `w_i = coef[i][0]·x + coef[i][1]·y + coef[i][2]`.
+struct ScreenTriangle {
+    coef: [[f64; 3]; 3],
+    /// 1/z at each vertex (interpolates linearly on screen).
+    inv_z: [f64; 3],
+    /// The object-space texture coordinates' in-plane axes, divided by z.
+    tex_over_z: [[f64; 2]; 3],
+    min: [f64; 2],
+    max: [f64; 2],
+    material: Material,
+    irradiance: Rgb,
+}
+
+#[derive(Clone, Copy)]
+struct ClipVertex {
+    p: Point3<f64>,
+    tex: Point3<f32>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn set_up_triangle(
+    mesh: &Mesh,
+    t: usize,
+    lighting: &Lighting,
+    camera: &Intrinsics,
+    t_cw: &Pose,
+    camera_centre: &Point3<f64>,
+    settings: &RenderSettings,
+    out: &mut Vec<ScreenTriangle>,
+) {
+    let triangle = &mesh.triangles[t];
+    let ids = triangle.indices.map(|i| i as usize);
+    if ids
+        .iter()
+        .any(|&i| i >= mesh.positions.len() || i >= mesh.tex_coords.len())
+    {
+        return;
+    }
+    let world = ids.map(|i| mesh.positions[i]);
+    let Some(mut normal) = (world[1] - world[0])
+        .cross(&(world[2] - world[0]))
+        .try_normalize(1e-15)
+    else {
+        return;
+    };
+    let centroid = Point3::from((world[0].coords + world[1].coords + world[2].coords) / 3.0);
+    let to_viewer = (camera_centre - centroid)
+        .try_normalize(1e-12)
+        .unwrap_or_else(Vector3::z);
+    if normal.dot(&to_viewer) < 0.0 {
+        normal = -normal;
+    }
+    let irradiance = lighting.irradiance(&normal, &to_viewer);
+    let tex = ids.map(|i| mesh.tex_coords[i]);
+    let (axis_u, axis_v) = dominant_plane_axes(&(tex[1] - tex[0]).cross(&(tex[2] - tex[0])));
+    let vertices = [0, 1, 2].map(|k| ClipVertex {
+        p: t_cw * world[k],
+        tex: tex[k],
+    });
+    let polygon = clip_near(&vertices, settings.near);
+    for k in 1..polygon.len().saturating_sub(1) {
+        let corners = [polygon[0], polygon[k], polygon[k + 1]];
+        if let Some(screen) = project_triangle(
+            &corners,
+            camera,
+            axis_u,
+            axis_v,
+            triangle.material,
+            irradiance,
+        ) {
+            out.push(screen);
+        }
+    }
+}
+
+/// Sutherland–Hodgman against the plane `z = near`: 0, 3 or 4 vertices.
+fn clip_near(vertices: &[ClipVertex; 3], near: f64) -> Vec<ClipVertex> {
+    let mut out = Vec::with_capacity(4);
+    for k in 0..3 {
+        let (a, b) = (vertices[k], vertices[(k + 1) % 3]);
+        let (a_in, b_in) = (a.p.z >= near, b.p.z >= near);
+        if a_in {
+            out.push(a);
+        }
+        if a_in != b_in {
+            let s = (near - a.p.z) / (b.p.z - a.p.z);
+            out.push(ClipVertex {
+                p: a.p + (b.p - a.p) * s,
+                tex: a.tex + (b.tex - a.tex) * s as f32,
+            });
+        }
+    }
+    out
+}
+
+fn project_triangle(
+    corners: &[ClipVertex; 3],
+    camera: &Intrinsics,
+    axis_u: usize,
+    axis_v: usize,
+    material: Material,
+    irradiance: Rgb,
+) -> Option<ScreenTriangle> {
+    let mut s = [[0.0f64; 2]; 3];
+    for (k, c) in corners.iter().enumerate() {
+        let px = camera.project(&c.p)?;
+        if !px.x.is_finite() || !px.y.is_finite() {
+            return None;
+        }
+        s[k] = [px.x, px.y];
+    }
+    let area =
+        (s[1][0] - s[0][0]) * (s[2][1] - s[0][1]) - (s[1][1] - s[0][1]) * (s[2][0] - s[0][0]);
+    if area.abs() < 1e-12 {
+        return None;
+    }
+    // w_i is the signed area of the sub-triangle opposite vertex i, over the whole area.
+    let coef = [0, 1, 2].map(|i| {
+        let (a, b) = (s[(i + 1) % 3], s[(i + 2) % 3]);
+        [
+            -(b[1] - a[1]) / area,
+            (b[0] - a[0]) / area,
+            ((b[1] - a[1]) * a[0] - (b[0] - a[0]) * a[1]) / area,
+        ]
+    });
+    let inv_z = corners.map(|c| 1.0 / c.p.z);
+    let tex_over_z = [0, 1, 2].map(|k| {
+        let t = corners[k].tex;
+        [
+            f64::from(t[axis_u]) * inv_z[k],
+            f64::from(t[axis_v]) * inv_z[k],
+        ]
+    });
+    Some(ScreenTriangle {
+        coef,
+        inv_z,
+        tex_over_z,
+        min: [
+            s[0][0].min(s[1][0]).min(s[2][0]),
+            s[0][1].min(s[1][1]).min(s[2][1]),
+        ],
+        max: [
+            s[0][0].max(s[1][0]).max(s[2][0]),
+            s[0][1].max(s[1][1]).max(s[2][1]),
+        ],
+        material,
+        irradiance,
+    })
+}
+
+/// Pixel-index range whose centres `i + 0.5` fall within `[lo, hi]`, clamped to `0..size`.
+fn pixel_span(lo: f64, hi: f64, size: u32) -> Option<(u32, u32)> {
+    let first = (lo - 0.5).ceil().max(0.0);
+    let last = (hi - 0.5).floor().min(f64::from(size) - 1.0);
+    (first <= last).then_some((first as u32, last as u32))
+}
+
+/// Allows pixel centres exactly on a shared edge into both triangles, so meshes have no cracks.
+const EDGE_TOLERANCE: f64 = -1e-9;
+
+fn rasterize(tri: &ScreenTriangle, id: u32, depth: &mut DepthMap, owner: &mut Plane<u32>) {
+    let Some((x0, x1)) = pixel_span(tri.min[0], tri.max[0], depth.width) else {
+        return;
+    };
+    let Some((y0, y1)) = pixel_span(tri.min[1], tri.max[1], depth.height) else {
+        return;
+    };
+    let c = &tri.coef;
+    let width = depth.width as usize;
+    for y in y0..=y1 {
+        let py = f64::from(y) + 0.5;
+        let px0 = f64::from(x0) + 0.5;
+        let mut w = [0, 1, 2].map(|i| c[i][0] * px0 + c[i][1] * py + c[i][2]);
+        let row = y as usize * width;
+        for x in x0..=x1 {
+            if w[0] >= EDGE_TOLERANCE && w[1] >= EDGE_TOLERANCE && w[2] >= EDGE_TOLERANCE {
+                let inv_z = w[0] * tri.inv_z[0] + w[1] * tri.inv_z[1] + w[2] * tri.inv_z[2];
+                let z = (1.0 / inv_z) as f32;
+                let index = row + x as usize;
+                if inv_z > 0.0 && z < depth.data[index] {
+                    depth.data[index] = z;
+                    owner.data[index] = id;
+                }
+            }
+            for (wi, ci) in w.iter_mut().zip(c) {
+                *wi += ci[0];
+            }
+        }
+    }
+}
+
+fn shade(
+    screen: &[ScreenTriangle],
+    owner: &Plane<u32>,
+    lighting: &Lighting,
+) -> (RgbImage, LabelMap) {
+    let (width, height) = (owner.width, owner.height);
+    let background = to_pixel(lighting.background);
+    let mut rgb = RgbImage::from_pixel(width, height, background);
+    let mut labels = LabelMap::filled(width, height, LABEL_BACKGROUND);
+    for y in 0..height {
+        for x in 0..width {
+            let index = owner.index(x, y);
+            let Some(tri) = screen.get(owner.data[index] as usize) else {
+                continue;
+            };
+            let (px, py) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
+            let w = tri.coef.map(|c| c[0] * px + c[1] * py + c[2]);
+            let inv_z = w[0] * tri.inv_z[0] + w[1] * tri.inv_z[1] + w[2] * tri.inv_z[2];
+            let u = (w[0] * tri.tex_over_z[0][0]
+                + w[1] * tri.tex_over_z[1][0]
+                + w[2] * tri.tex_over_z[2][0])
+                / inv_z;
+            let v = (w[0] * tri.tex_over_z[0][1]
+                + w[1] * tri.tex_over_z[1][1]
+                + w[2] * tri.tex_over_z[2][1])
+                / inv_z;
+            let albedo = tri
+                .material
+                .texture
+                .shade(tri.material.color, u as f32, v as f32);
+            let lit = [0, 1, 2].map(|k| albedo[k] * tri.irradiance[k]);
+            rgb.put_pixel(x, y, to_pixel(lit));
+            labels.data[index] = tri.material.label;
+        }
+    }
+    (rgb, labels)
+}
+
+fn to_pixel(c: Rgb) -> Pixel<u8> {
+    Pixel(c.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::texture::Texture;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    fn camera() -> Intrinsics {
+        Intrinsics::pinhole(64, 48, 50.0, 50.0, 32.0, 24.0)
+    }
+
+    fn wall(z: f64, label: u16) -> Mesh {
+        Mesh::quad(
+            [
+                Point3::new(-5.0, -5.0, z),
+                Point3::new(5.0, -5.0, z),
+                Point3::new(5.0, 5.0, z),
+                Point3::new(-5.0, 5.0, z),
+            ],
+            Material::new(
+                [0.8, 0.6, 0.4],
+                Texture::Noise {
+                    scale: 0.1,
+                    amplitude: 0.2,
+                },
+                label,
+            ),
+        )
+    }
+
+    #[test]
+    fn a_wall_in_front_fills_the_image_at_its_depth() {
+        let frame = render(
+            &[&wall(2.0, 7)],
+            &Lighting::default(),
+            &camera(),
+            &Pose::identity(),
+        );
+        assert!(
+            frame
+                .depth
+                .as_slice()
+                .iter()
+                .all(|&z| (z - 2.0).abs() < 1e-5)
+        );
+        assert!(frame.labels.as_slice().iter().all(|&l| l == 7));
+    }
+
+    #[test]
+    fn nearer_surfaces_win_the_depth_test_in_any_order() {
+        let near = Mesh::box_between(
+            Point3::new(-0.2, -0.2, 1.0),
+            Point3::new(0.2, 0.2, 1.2),
+            Material::plain([1.0; 3], 3),
+        );
+        let far = wall(3.0, 9);
+        for meshes in [[&near, &far], [&far, &near]] {
+            let frame = render(&meshes, &Lighting::default(), &camera(), &Pose::identity());
+            assert_eq!(frame.labels.get(32, 24), Some(3));
+            assert!((frame.depth.get(32, 24).unwrap() - 1.0).abs() < 1e-5);
+            assert_eq!(frame.labels.get(1, 1), Some(9));
+        }
+    }
+
+    #[test]
+    fn geometry_behind_the_camera_is_clipped_not_mirrored() {
+        // A floor under the camera reaching behind it: visible only in the lower half.
+        let floor = Mesh::quad(
+            [
+                Point3::new(-5.0, 1.0, -5.0),
+                Point3::new(5.0, 1.0, -5.0),
+                Point3::new(5.0, 1.0, 5.0),
+                Point3::new(-5.0, 1.0, 5.0),
+            ],
+            Material::plain([0.5; 3], 2),
+        );
+        let frame = render(
+            &[&floor],
+            &Lighting::default(),
+            &camera(),
+            &Pose::identity(),
+        );
+        assert_eq!(frame.labels.get(32, 5), Some(LABEL_BACKGROUND));
+        assert_eq!(frame.labels.get(32, 40), Some(2));
+        assert!(frame.depth.get(32, 5).unwrap().is_infinite());
+    }
+
+    #[test]
+    fn unprojected_depth_lands_on_a_tilted_plane() {
+        let t_cw = Pose::from_parts(
+            Translation3::new(0.1, -0.05, 0.3),
+            UnitQuaternion::from_euler_angles(0.2, -0.3, 0.1),
+        );
+        let plane = Mesh::quad(
+            [
+                Point3::new(-20.0, -20.0, 2.0 - 20.0 / 6.0),
+                Point3::new(20.0, -20.0, 2.0 + 20.0 / 6.0),
+                Point3::new(20.0, 20.0, 2.0 + 20.0 / 6.0),
+                Point3::new(-20.0, 20.0, 2.0 - 20.0 / 6.0),
+            ],
+            Material::plain([0.5; 3], 1),
+        );
+        let frame = render(&[&plane], &Lighting::default(), &camera(), &t_cw);
+        let t_wc = t_cw.inverse();
+        for (x, y) in [(3, 4), (32, 24), (60, 40), (10, 45)] {
+            let world = t_wc * frame.camera_point(x, y).expect("plane covers the view");
+            // The plane z = 2 + (x / 6).
+            assert!((world.z - (2.0 + world.x / 6.0)).abs() < 1e-4, "{world}");
+        }
+    }
+}
