@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::{Isometry3, Point3, Translation3};
 
 use super::options::CurateOptions;
 use super::report::{ClipReport, DropReason};
@@ -23,6 +23,9 @@ const JUMP_RADIUS: usize = 3;
 pub(crate) struct Detection {
     pub wrist: WristPose,
     pub touching: bool,
+    /// The hand joint furthest from the camera, metres: when the hand grips a handle its
+    /// fingertips wrap behind it, so this joint sits closest to the touched surface.
+    pub deepest_joint: Point3<f64>,
 }
 
 /// The wrists of a clip's frames, with the frames that gave none counted by reason.
@@ -50,7 +53,12 @@ pub(crate) fn read_wrists(
                 Ok(w) if w.confidence < options.min_confidence => Some(DropReason::LowConfidence),
                 Ok(wrist) => {
                     let touching = matches!(wrist.contact, Some(CONTACT_PORTABLE | CONTACT_FURNITURE));
-                    out.insert(frame, Detection { wrist, touching });
+                    let deepest_joint = hands
+                        .hand(wrist.side)
+                        .and_then(|h| h.joints.iter().max_by(|a, b| a[2].total_cmp(&b[2])).copied())
+                        .map(Point3::from)
+                        .unwrap_or_else(|| Point3::from(wrist.pose.translation.vector));
+                    out.insert(frame, Detection { wrist, touching, deepest_joint });
                     None
                 }
             },

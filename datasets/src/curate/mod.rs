@@ -163,7 +163,10 @@ fn curate_skill(
     for group in videos.chunks(batch) {
         let results: Vec<Result<VideoOutput, CurateError>> = group
             .par_iter()
-            .map(|(video, narrations)| curate_video(root, video, narrations, stride as u64, options, &staging, progress))
+            .map(|(video, narrations)| {
+                let fps = report.fps.get(video).copied().unwrap_or(global_fps);
+                curate_video(root, video, narrations, fps, stride as u64, options, &staging, progress)
+            })
             .collect();
         for result in results {
             let out = result?;
@@ -200,10 +203,12 @@ struct VideoOutput {
     clips: Vec<ClipOutput>,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn curate_video(
     root: &Path,
     video: &str,
     narrations: &[Narration],
+    fps: f64,
     stride: u64,
     options: &CurateOptions,
     staging: &Path,
@@ -219,11 +224,11 @@ fn curate_video(
         wrists.push((detections, dropped));
     }
     let scale = fields.as_ref().and_then(|f| {
+        let onset = options.scale_onset_frames(fps);
         let ratios = wrists
             .iter()
-            .flat_map(|(d, _)| d.iter())
-            .filter(|(_, d)| d.touching)
-            .filter_map(|(frame, d)| scale::frame_ratio(f, *frame, &d.wrist.pose, options.scale_window_px))
+            .flat_map(|(d, _)| d.iter().filter(|(_, d)| d.touching).take(onset))
+            .filter_map(|(frame, d)| scale::frame_ratio(f, *frame, &d.deepest_joint, options.scale_window_px))
             .collect();
         scale::combine(ratios)
     });

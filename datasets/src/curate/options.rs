@@ -34,6 +34,8 @@ pub struct CurateOptions {
     /// Half-width, in pixels, of the window around the wrist pixel whose sparse points give the
     /// scene depth for the scale estimate.
     pub scale_window_px: f64,
+    /// How long after each contact onset frames feed the scale estimate, in seconds.
+    pub scale_onset_seconds: f64,
     pub image_size: (u32, u32),
     /// Replace an existing output dataset.
     pub overwrite: bool,
@@ -53,9 +55,17 @@ impl Default for CurateOptions {
             max_jump_rad: 0.8,
             max_gap_frames: 6,
             from_contact: true,
-            scale_window_px: 10.0,
+            scale_window_px: 12.0,
+            scale_onset_seconds: 0.3,
             image_size: DEFAULT_IMAGE_SIZE,
             overwrite: false,
         }
+    }
+}
+
+impl CurateOptions {
+    /// Contact frames per clip that feed the scale estimate, at `fps`.
+    pub fn scale_onset_frames(&self, fps: f64) -> usize {
+        ((self.scale_onset_seconds * fps).round() as usize).max(3)
     }
 }

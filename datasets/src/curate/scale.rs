@@ -1,18 +1,20 @@
 //! The metric scale of an SfM reconstruction.
 //!
-//! COLMAP units are arbitrary per video, but HaMeR's wrist depth is metric when it is given the
-//! true focal length. At a frame where the hand touches the scene (contact state 3 or 4), the
-//! sparse points that project near the wrist pixel lie on the touched surface, so their median
-//! camera depth (SfM units) over the wrist's metric depth is one sample of "SfM units per metre".
-//! A video's scale is the median of its samples, which shrugs off frames where the window caught
-//! background points or the detector misjudged depth; the median absolute deviation says how
-//! much to trust it.
+//! COLMAP units are arbitrary per video, but HaMeR's hand depth is metric when it is given the
+//! true focal length. When the hand first grips furniture or an object (contact state 3 or 4),
+//! the touched surface has not moved yet, so SfM triangulated it from the many frames in which it
+//! stood still; the sparse points that project near the gripping fingers lie on it. Their median
+//! camera depth (SfM units) over the metric depth of the hand's deepest joint (the fingertips
+//! wrap behind a handle, so that joint is the one nearest the surface) is one sample of "SfM
+//! units per metre". Only the first moments of each contact are used: once the part moves, the
+//! hand leaves the triangulated surface behind. A video's scale is the median of its samples,
+//! which shrugs off frames where the window caught background points or the detector misjudged
+//! depth; the median absolute deviation says how much to trust it.
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
 use crate::epic::EpicFields;
-use crate::pose::Pose;
 
 /// Fewer window points than this make a frame's depth too noisy to use.
 const MIN_POINTS_IN_WINDOW: usize = 3;
@@ -27,9 +29,9 @@ pub struct ScaleEstimate {
     pub relative_mad: f64,
 }
 
-/// One frame's sample: SfM depth of the scene behind the wrist over the wrist's metric depth.
-pub fn frame_ratio(fields: &EpicFields, frame: u64, wrist_in_camera: &Pose, window_px: f64) -> Option<f64> {
-    let p = Point3::from(wrist_in_camera.translation.vector);
+/// One frame's sample: SfM depth of the scene around the camera-frame point `p` (metres) over
+/// its metric depth.
+pub fn frame_ratio(fields: &EpicFields, frame: u64, p: &Point3<f64>, window_px: f64) -> Option<f64> {
     let pixel = fields.camera.project(&p)?;
     let seen = fields.points_seen_from(frame)?;
     let mut depths: Vec<f64> = seen
