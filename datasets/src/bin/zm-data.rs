@@ -71,6 +71,9 @@ struct SynthArgs {
     /// Random seed; the same seed gives byte-identical output.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Sparse SfM points per video (the real EPIC-Fields files hold about 10 000).
+    #[arg(long, default_value_t = SynthConfig::default().points_per_video)]
+    points: usize,
 }
 
 #[derive(Args)]
@@ -102,6 +105,15 @@ struct CurateArgs {
     /// Wrist convention: fixed (left hands mirrored back) or zeromimic (the official code's).
     #[arg(long, default_value = "fixed")]
     convention: WristConvention,
+    /// Half-width (pixels) of the window around the fingers whose sparse points give the scene depth for the scale estimate.
+    #[arg(long, default_value_t = CurateOptions::default().scale_window_px)]
+    scale_window: f64,
+    /// Seconds after each contact onset that feed the scale estimate.
+    #[arg(long, default_value_t = CurateOptions::default().scale_onset_seconds)]
+    scale_onset: f64,
+    /// Half-width, in log space, of the depth-ratio cluster taken as the touched surface.
+    #[arg(long, default_value_t = CurateOptions::default().scale_bandwidth)]
+    scale_bandwidth: f64,
     /// Keep frames before the first hand–object contact too.
     #[arg(long)]
     include_pre_contact: bool,
@@ -144,7 +156,13 @@ fn bar(json: bool, what: &str) -> ProgressBar {
 }
 
 fn synth(a: &SynthArgs, json: bool) -> Result<()> {
-    let config = SynthConfig { skills: a.skill.clone(), clips: a.clips, seed: a.seed, ..SynthConfig::default() };
+    let config = SynthConfig {
+        skills: a.skill.clone(),
+        clips: a.clips,
+        seed: a.seed,
+        points_per_video: a.points,
+        ..SynthConfig::default()
+    };
     let progress = bar(json, "synth");
     progress.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames  {elapsed_precise} (eta {eta})")
@@ -187,6 +205,9 @@ fn run_curate(a: &CurateArgs, json: bool) -> Result<()> {
         wrist_convention: a.convention,
         from_contact: !a.include_pre_contact,
         overwrite: a.force,
+        scale_window_px: a.scale_window,
+        scale_onset_seconds: a.scale_onset,
+        scale_bandwidth: a.scale_bandwidth,
         ..CurateOptions::default()
     };
     if a.chunk == 0 {

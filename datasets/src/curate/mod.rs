@@ -225,12 +225,12 @@ fn curate_video(
     }
     let scale = fields.as_ref().and_then(|f| {
         let onset = options.scale_onset_frames(fps);
-        let ratios = wrists
+        let ratios: Vec<f64> = wrists
             .iter()
             .flat_map(|(d, _)| d.iter().filter(|(_, d)| d.touching).take(onset))
-            .filter_map(|(frame, d)| scale::frame_ratio(f, *frame, &d.deepest_joint, options.scale_window_px))
+            .flat_map(|(frame, d)| scale::window_ratios(f, *frame, &d.deepest_joint, options.scale_window_px))
             .collect();
-        scale::combine(ratios)
+        scale::nearest_cluster_ratio(&ratios, options.scale_bandwidth)
     });
     let context = VideoContext { root, fields: fields.as_ref(), scale: scale.as_ref(), stride };
     let mut clips = Vec::with_capacity(narrations.len());

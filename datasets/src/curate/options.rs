@@ -34,6 +34,8 @@ pub struct CurateOptions {
     /// Half-width, in pixels, of the window around the wrist pixel whose sparse points give the
     /// scene depth for the scale estimate.
     pub scale_window_px: f64,
+    /// Half-width in log space of the ratio cluster taken as the touched surface (0.03 ≈ ±3 %).
+    pub scale_bandwidth: f64,
     /// How long after each contact onset frames feed the scale estimate, in seconds.
     pub scale_onset_seconds: f64,
     pub image_size: (u32, u32),
@@ -56,7 +58,8 @@ impl Default for CurateOptions {
             max_gap_frames: 6,
             from_contact: true,
             scale_window_px: 12.0,
-            scale_onset_seconds: 0.3,
+            scale_onset_seconds: 0.2,
+            scale_bandwidth: 0.03,
             image_size: DEFAULT_IMAGE_SIZE,
             overwrite: false,
         }

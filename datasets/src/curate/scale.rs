@@ -7,9 +7,10 @@
 //! camera depth (SfM units) over the metric depth of the hand's deepest joint (the fingertips
 //! wrap behind a handle, so that joint is the one nearest the surface) is one sample of "SfM
 //! units per metre". Only the first moments of each contact are used: once the part moves, the
-//! hand leaves the triangulated surface behind. A video's scale is the median of its samples,
-//! which shrugs off frames where the window caught background points or the detector misjudged
-//! depth; the median absolute deviation says how much to trust it.
+//! hand leaves the triangulated surface behind. The samples of all such frames of a video are
+//! pooled and the video's scale is their nearest dense cluster ([`nearest_cluster_ratio`]), which shrugs off
+//! the background seen past an edge and frames where the detector misjudged depth; the spread of
+//! the cluster says how much to trust it.
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
@@ -29,30 +30,50 @@ pub struct ScaleEstimate {
     pub relative_mad: f64,
 }
 
-/// One frame's sample: SfM depth of the scene around the camera-frame point `p` (metres) over
-/// its metric depth.
-pub fn frame_ratio(fields: &EpicFields, frame: u64, p: &Point3<f64>, window_px: f64) -> Option<f64> {
-    let pixel = fields.camera.project(&p)?;
-    let seen = fields.points_seen_from(frame)?;
-    let mut depths: Vec<f64> = seen
-        .iter()
+/// The scene depths (SfM units) around the camera-frame point `p` (metres) in one frame, each
+/// divided by `p`'s metric depth: candidate "SfM units per metre" values.
+pub fn window_ratios(fields: &EpicFields, frame: u64, p: &Point3<f64>, window_px: f64) -> Vec<f64> {
+    let Some(pixel) = fields.camera.project(p) else { return Vec::new() };
+    let Some(seen) = fields.points_seen_from(frame) else { return Vec::new() };
+    seen.iter()
         .filter(|s| (s.pixel.x - pixel.x).abs() <= window_px && (s.pixel.y - pixel.y).abs() <= window_px)
-        .map(|s| s.depth)
-        .collect();
-    if depths.len() < MIN_POINTS_IN_WINDOW {
-        return None;
-    }
-    let ratio = median(&mut depths)? / p.z;
-    (ratio.is_finite() && ratio > 0.0).then_some(ratio)
+        .map(|s| s.depth / p.z)
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .collect()
 }
 
-/// Combines frame samples into a video's estimate.
-pub fn combine(mut ratios: Vec<f64>) -> Option<ScaleEstimate> {
-    let support = ratios.len();
-    let scale = median(&mut ratios)?;
-    let mut deviations: Vec<f64> = ratios.iter().map(|r| (r - scale).abs()).collect();
-    let mad = median(&mut deviations).unwrap_or(0.0);
-    Some(ScaleEstimate { scale, support, relative_mad: mad / scale })
+/// The scale from the pooled window ratios of many frames: the nearest dense cluster.
+///
+/// The touched surface is the nearest static surface around the gripping fingers, and it gives
+/// the same ratio in every frame, so its points pile up in one narrow cluster; points of the
+/// background seen past an edge lie behind it and spread over larger ratios. A median would be
+/// pulled toward the background. So the estimate is the smallest ratio at which a cluster of
+/// `bandwidth` half-width (in log space, 0.03 ≈ ±3 %) holds a tenth of all the points, which
+/// also steps over a few stray points in front.
+pub fn nearest_cluster_ratio(ratios: &[f64], bandwidth: f64) -> Option<ScaleEstimate> {
+    if ratios.len() < MIN_POINTS_IN_WINDOW {
+        return None;
+    }
+    let mut logs: Vec<f64> = ratios.iter().map(|r| r.ln()).collect();
+    logs.sort_by(f64::total_cmp);
+    let needed = (logs.len() / 10).max(MIN_POINTS_IN_WINDOW);
+    let mut hi = 0;
+    for lo in 0..logs.len() {
+        while hi < logs.len() && logs[hi] - logs[lo] <= 2.0 * bandwidth {
+            hi += 1;
+        }
+        if hi - lo >= needed {
+            let mut cluster: Vec<f64> = logs[lo..hi].to_vec();
+            let centre = median(&mut cluster)?;
+            let mut deviations: Vec<f64> = cluster.iter().map(|l| (l - centre).abs()).collect();
+            return Some(ScaleEstimate {
+                scale: centre.exp(),
+                support: hi - lo,
+                relative_mad: median(&mut deviations).unwrap_or(0.0),
+            });
+        }
+    }
+    None
 }
 
 pub(crate) fn median(values: &mut [f64]) -> Option<f64> {
@@ -69,11 +90,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn median_ignores_outliers() {
-        let est = combine(vec![2.0, 2.1, 1.9, 2.0, 50.0, 0.01, 2.05]).unwrap();
-        assert!((est.scale - 2.0).abs() < 1e-12);
-        assert_eq!(est.support, 7);
-        assert!(est.relative_mad < 0.05);
-        assert!(combine(vec![]).is_none());
+    fn the_nearest_cluster_wins_over_background_behind() {
+        // A surface at ratio 2.0 (with 1 % noise) and a background spread from 2.3 to 4.
+        let mut ratios: Vec<f64> = (0..30).map(|i| 2.0 * (1.0 + 0.01 * ((i % 7) as f64 - 3.0) / 3.0)).collect();
+        ratios.extend((0..40).map(|i| 2.3 + 1.7 * i as f64 / 40.0));
+        let est = nearest_cluster_ratio(&ratios, 0.03).unwrap();
+        assert!((est.scale / 2.0 - 1.0).abs() < 0.01, "{est:?}");
+        assert!(est.support >= 30);
+        assert!(nearest_cluster_ratio(&[1.0], 0.03).is_none());
     }
 }

@@ -121,11 +121,19 @@ impl Frame {
 pub struct RenderSettings {
     /// Geometry closer than this camera z (metres) is clipped away.
     pub near: f64,
+    /// Skip triangles whose winding normal `(b − a) × (c − a)` points away from the camera.
+    /// Right for closed, outward-wound meshes (every [`Mesh`] primitive is; quads face the side
+    /// their corners turn counter-clockwise around) and about twice as fast; turn it off for
+    /// open meshes seen from both sides.
+    pub cull_back_faces: bool,
 }
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        Self { near: 0.01 }
+        Self {
+            near: 0.01,
+            cull_back_faces: true,
+        }
     }
 }
 
@@ -160,12 +168,21 @@ pub fn render_with(
         }
     }
     let (width, height) = (camera.width, camera.height);
-    let mut depth = DepthMap::filled(width, height, f32::INFINITY);
+    let mut inv_depth = Plane::filled(width, height, 0.0f32);
     let mut owner = Plane::filled(width, height, u32::MAX);
     for (k, tri) in screen.iter().enumerate() {
-        rasterize(tri, k as u32, &mut depth, &mut owner);
+        rasterize(tri, k as u32, &mut inv_depth, &mut owner);
     }
-    let (rgb, labels) = shade(&screen, &owner, lighting);
+    let depth = DepthMap {
+        width,
+        height,
+        data: inv_depth
+            .data
+            .iter()
+            .map(|&iz| if iz > 0.0 { 1.0 / iz } else { f32::INFINITY })
+            .collect(),
+    };
+    let (rgb, labels) = shade(&screen, &owner, &depth, lighting);
     Frame {
         rgb,
         depth,
@@ -174,14 +191,35 @@ pub fn render_with(
     }
 }
 
-/// A clipped, projected triangle ready to fill. Barycentric weights are affine in the pixel
-/// position: `w_i = coef[i][0]·x + coef[i][1]·y + coef[i][2]`.
+/// An affine function of the pixel position, `a·x + b·y + c`.
+#[derive(Clone, Copy)]
+struct Affine([f64; 3]);
+
+impl Affine {
+    fn at(&self, x: f64, y: f64) -> f64 {
+        self.0[0] * x + self.0[1] * y + self.0[2]
+    }
+
+    /// The affine function taking `values[i]` at vertex `i`, given the barycentric functions.
+    fn interpolating(barycentric: &[Affine; 3], values: [f64; 3]) -> Affine {
+        let mut out = [0.0; 3];
+        for (b, v) in barycentric.iter().zip(values) {
+            for (o, coefficient) in out.iter_mut().zip(b.0) {
+                *o += coefficient * v;
+            }
+        }
+        Affine(out)
+    }
+}
+
+/// A clipped, projected triangle ready to fill. Every per-pixel quantity is an affine function
+/// of the pixel position: the barycentric weights (for the inside test), 1/z, and the texture
+/// coordinates divided by z (perspective-correct interpolation).
 struct ScreenTriangle {
-    coef: [[f64; 3]; 3],
-    /// 1/z at each vertex (interpolates linearly on screen).
-    inv_z: [f64; 3],
-    /// The object-space texture coordinates' in-plane axes, divided by z.
-    tex_over_z: [[f64; 2]; 3],
+    barycentric: [Affine; 3],
+    inv_z: Affine,
+    u_over_z: Affine,
+    v_over_z: Affine,
     min: [f64; 2],
     max: [f64; 2],
     material: Material,
@@ -220,6 +258,9 @@ fn set_up_triangle(
     else {
         return;
     };
+    if settings.cull_back_faces && normal.dot(&(camera_centre - world[0])) < 0.0 {
+        return;
+    }
     let centroid = Point3::from((world[0].coords + world[1].coords + world[2].coords) / 3.0);
     let to_viewer = (camera_centre - centroid)
         .try_normalize(1e-12)
@@ -292,26 +333,21 @@ fn project_triangle(
         return None;
     }
     // w_i is the signed area of the sub-triangle opposite vertex i, over the whole area.
-    let coef = [0, 1, 2].map(|i| {
+    let barycentric = [0, 1, 2].map(|i| {
         let (a, b) = (s[(i + 1) % 3], s[(i + 2) % 3]);
-        [
+        Affine([
             -(b[1] - a[1]) / area,
             (b[0] - a[0]) / area,
             ((b[1] - a[1]) * a[0] - (b[0] - a[0]) * a[1]) / area,
-        ]
+        ])
     });
     let inv_z = corners.map(|c| 1.0 / c.p.z);
-    let tex_over_z = [0, 1, 2].map(|k| {
-        let t = corners[k].tex;
-        [
-            f64::from(t[axis_u]) * inv_z[k],
-            f64::from(t[axis_v]) * inv_z[k],
-        ]
-    });
+    let tex = |axis: usize| [0, 1, 2].map(|k| f64::from(corners[k].tex[axis]) * inv_z[k]);
     Some(ScreenTriangle {
-        coef,
-        inv_z,
-        tex_over_z,
+        inv_z: Affine::interpolating(&barycentric, inv_z),
+        u_over_z: Affine::interpolating(&barycentric, tex(axis_u)),
+        v_over_z: Affine::interpolating(&barycentric, tex(axis_v)),
+        barycentric,
         min: [
             s[0][0].min(s[1][0]).min(s[2][0]),
             s[0][1].min(s[1][1]).min(s[2][1]),
@@ -335,77 +371,103 @@ fn pixel_span(lo: f64, hi: f64, size: u32) -> Option<(u32, u32)> {
 /// Allows pixel centres exactly on a shared edge into both triangles, so meshes have no cracks.
 const EDGE_TOLERANCE: f64 = -1e-9;
 
-fn rasterize(tri: &ScreenTriangle, id: u32, depth: &mut DepthMap, owner: &mut Plane<u32>) {
-    let Some((x0, x1)) = pixel_span(tri.min[0], tri.max[0], depth.width) else {
+/// The x range (pixel centres) of row `py` where every barycentric weight is ≥ the tolerance,
+/// within `[lo, hi]`; `None` when the row misses the triangle.
+fn row_span(tri: &ScreenTriangle, py: f64, mut lo: f64, mut hi: f64) -> Option<(f64, f64)> {
+    for b in &tri.barycentric {
+        let [a, slope_y, c] = b.0;
+        let offset = slope_y * py + c - EDGE_TOLERANCE;
+        if a > 1e-12 {
+            lo = lo.max(-offset / a);
+        } else if a < -1e-12 {
+            hi = hi.min(-offset / a);
+        } else if offset < 0.0 {
+            return None;
+        }
+    }
+    (lo <= hi).then_some((lo, hi))
+}
+
+/// Fills the inverse-depth buffer (larger = nearer, 0 = empty) and the owner of each pixel.
+fn rasterize(tri: &ScreenTriangle, id: u32, inv_depth: &mut Plane<f32>, owner: &mut Plane<u32>) {
+    let Some((x0, x1)) = pixel_span(tri.min[0], tri.max[0], inv_depth.width) else {
         return;
     };
-    let Some((y0, y1)) = pixel_span(tri.min[1], tri.max[1], depth.height) else {
+    let Some((y0, y1)) = pixel_span(tri.min[1], tri.max[1], inv_depth.height) else {
         return;
     };
-    let c = &tri.coef;
-    let width = depth.width as usize;
+    let width = inv_depth.width as usize;
+    let [iz_x, iz_y, iz_c] = tri.inv_z.0;
     for y in y0..=y1 {
         let py = f64::from(y) + 0.5;
-        let px0 = f64::from(x0) + 0.5;
-        let mut w = [0, 1, 2].map(|i| c[i][0] * px0 + c[i][1] * py + c[i][2]);
+        let Some((lo, hi)) = row_span(tri, py, f64::from(x0) + 0.5, f64::from(x1) + 0.5) else {
+            continue;
+        };
+        // The span's pixel indices, widened by one on each side against rounding; the inside
+        // test below decides.
+        let first = ((lo - 0.5).ceil() as i64 - 1).max(i64::from(x0)) as u32;
+        let last = ((hi - 0.5).floor() as i64 + 1).min(i64::from(x1)) as u32;
         let row = y as usize * width;
-        for x in x0..=x1 {
+        let px = f64::from(first) + 0.5;
+        // Step the affine functions along the row by adding their x slopes.
+        let mut w = tri.barycentric.map(|b| b.at(px, py));
+        let step = tri.barycentric.map(|b| b.0[0]);
+        let mut iz = iz_x * px + iz_y * py + iz_c;
+        for x in first..=last {
             if w[0] >= EDGE_TOLERANCE && w[1] >= EDGE_TOLERANCE && w[2] >= EDGE_TOLERANCE {
-                let inv_z = w[0] * tri.inv_z[0] + w[1] * tri.inv_z[1] + w[2] * tri.inv_z[2];
-                let z = (1.0 / inv_z) as f32;
                 let index = row + x as usize;
-                if inv_z > 0.0 && z < depth.data[index] {
-                    depth.data[index] = z;
+                let nearness = iz as f32;
+                if nearness > inv_depth.data[index] {
+                    inv_depth.data[index] = nearness;
                     owner.data[index] = id;
                 }
             }
-            for (wi, ci) in w.iter_mut().zip(c) {
-                *wi += ci[0];
+            for (wi, si) in w.iter_mut().zip(step) {
+                *wi += si;
             }
+            iz += iz_x;
         }
     }
 }
 
+/// The deferred pass: textures and lighting for each pixel's visible triangle (`depth` is its z,
+/// which saves recomputing the perspective divide).
 fn shade(
     screen: &[ScreenTriangle],
     owner: &Plane<u32>,
+    depth: &DepthMap,
     lighting: &Lighting,
 ) -> (RgbImage, LabelMap) {
     let (width, height) = (owner.width, owner.height);
     let background = to_pixel(lighting.background);
     let mut rgb = RgbImage::from_pixel(width, height, background);
     let mut labels = LabelMap::filled(width, height, LABEL_BACKGROUND);
-    for y in 0..height {
-        for x in 0..width {
-            let index = owner.index(x, y);
+    let w = width as usize;
+    let buffer: &mut [u8] = &mut rgb;
+    for (y, row) in buffer.chunks_exact_mut(3 * w).enumerate() {
+        let py = y as f64 + 0.5;
+        for (x, pixel) in row.chunks_exact_mut(3).enumerate() {
+            let index = y * w + x;
             let Some(tri) = screen.get(owner.data[index] as usize) else {
                 continue;
             };
-            let (px, py) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
-            let w = tri.coef.map(|c| c[0] * px + c[1] * py + c[2]);
-            let inv_z = w[0] * tri.inv_z[0] + w[1] * tri.inv_z[1] + w[2] * tri.inv_z[2];
-            let u = (w[0] * tri.tex_over_z[0][0]
-                + w[1] * tri.tex_over_z[1][0]
-                + w[2] * tri.tex_over_z[2][0])
-                / inv_z;
-            let v = (w[0] * tri.tex_over_z[0][1]
-                + w[1] * tri.tex_over_z[1][1]
-                + w[2] * tri.tex_over_z[2][1])
-                / inv_z;
-            let albedo = tri
-                .material
-                .texture
-                .shade(tri.material.color, u as f32, v as f32);
+            let px = x as f64 + 0.5;
+            let z = f64::from(depth.data[index]);
+            let u = (tri.u_over_z.at(px, py) * z) as f32;
+            let v = (tri.v_over_z.at(px, py) * z) as f32;
+            let albedo = tri.material.texture.shade(tri.material.color, u, v);
             let lit = [0, 1, 2].map(|k| albedo[k] * tri.irradiance[k]);
-            rgb.put_pixel(x, y, to_pixel(lit));
+            pixel.copy_from_slice(&to_pixel(lit).0);
             labels.data[index] = tri.material.label;
         }
     }
     (rgb, labels)
 }
 
+#[inline]
 fn to_pixel(c: Rgb) -> Pixel<u8> {
-    Pixel(c.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
+    // `as u8` saturates (and maps NaN to 0), so no explicit clamp is needed.
+    Pixel(c.map(|v| (v * 255.0 + 0.5) as u8))
 }
 
 #[cfg(test)]
@@ -418,13 +480,14 @@ mod tests {
         Intrinsics::pinhole(64, 48, 50.0, 50.0, 32.0, 24.0)
     }
 
+    /// A wall at depth `z` facing the camera at the origin.
     fn wall(z: f64, label: u16) -> Mesh {
         Mesh::quad(
             [
                 Point3::new(-5.0, -5.0, z),
-                Point3::new(5.0, -5.0, z),
-                Point3::new(5.0, 5.0, z),
                 Point3::new(-5.0, 5.0, z),
+                Point3::new(5.0, 5.0, z),
+                Point3::new(5.0, -5.0, z),
             ],
             Material::new(
                 [0.8, 0.6, 0.4],
@@ -453,6 +516,42 @@ mod tests {
                 .all(|&z| (z - 2.0).abs() < 1e-5)
         );
         assert!(frame.labels.as_slice().iter().all(|&l| l == 7));
+    }
+
+    #[test]
+    fn back_faces_are_culled_unless_asked_not_to() {
+        let mut away = wall(2.0, 4);
+        for t in &mut away.triangles {
+            t.indices.swap(1, 2);
+        }
+        let culled = render(&[&away], &Lighting::default(), &camera(), &Pose::identity());
+        assert!(
+            culled
+                .labels
+                .as_slice()
+                .iter()
+                .all(|&l| l == LABEL_BACKGROUND)
+        );
+        let settings = RenderSettings {
+            cull_back_faces: false,
+            ..RenderSettings::default()
+        };
+        let both = render_with(
+            &[&away],
+            &Lighting::default(),
+            &camera(),
+            &Pose::identity(),
+            &settings,
+        );
+        assert!(both.labels.as_slice().iter().all(|&l| l == 4));
+        // Lit the same from either side: the shading normal faces the viewer.
+        let front = render(
+            &[&wall(2.0, 4)],
+            &Lighting::default(),
+            &camera(),
+            &Pose::identity(),
+        );
+        assert_eq!(front.rgb, both.rgb);
     }
 
     #[test]
@@ -503,9 +602,9 @@ mod tests {
         let plane = Mesh::quad(
             [
                 Point3::new(-20.0, -20.0, 2.0 - 20.0 / 6.0),
-                Point3::new(20.0, -20.0, 2.0 + 20.0 / 6.0),
-                Point3::new(20.0, 20.0, 2.0 + 20.0 / 6.0),
                 Point3::new(-20.0, 20.0, 2.0 - 20.0 / 6.0),
+                Point3::new(20.0, 20.0, 2.0 + 20.0 / 6.0),
+                Point3::new(20.0, -20.0, 2.0 + 20.0 / 6.0),
             ],
             Material::plain([0.5; 3], 1),
         );
@@ -516,5 +615,93 @@ mod tests {
             // The plane z = 2 + (x / 6).
             assert!((world.z - (2.0 + world.x / 6.0)).abs() < 1e-4, "{world}");
         }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::scene::{Kitchen, KitchenConfig};
+    use rand::SeedableRng;
+
+    /// Not a test: where the rasterizer's time goes, on a random kitchen.
+    #[test]
+    #[ignore]
+    fn stage_times() {
+        let kitchen = Kitchen::random(
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(1),
+            &KitchenConfig::default(),
+        );
+        let mut mesh = kitchen.mesh(&kitchen.rest_state());
+        if std::env::var("ZM_PLAIN").is_ok() {
+            mesh.triangles
+                .iter_mut()
+                .for_each(|t| t.material.texture = crate::render::Texture::Plain);
+        }
+        let camera = Intrinsics::pinhole(456, 256, 250.0, 249.0, 228.0, 128.0);
+        let eye = Point3::new(kitchen.layout.length / 2.0, 0.7, 1.4);
+        let look = crate::synth::camera_motion::look_at(
+            &eye,
+            &Point3::new(kitchen.layout.length / 2.0, 0.0, 0.5),
+            0.0,
+        );
+        let t_cw = Pose::from_parts(nalgebra::Translation3::from(eye.coords), look).inverse();
+        let settings = RenderSettings::default();
+        let n = std::env::var("ZM_TIMING_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(200);
+        let mut times = [0.0f64; 3];
+        let mut covered = 0usize;
+        for _ in 0..n {
+            let t0 = std::time::Instant::now();
+            let centre = t_cw.inverse() * Point3::origin();
+            let mut screen = Vec::new();
+            for t in 0..mesh.triangles.len() {
+                set_up_triangle(
+                    &mesh,
+                    t,
+                    &kitchen.lighting,
+                    &camera,
+                    &t_cw,
+                    &centre,
+                    &settings,
+                    &mut screen,
+                );
+            }
+            let t1 = std::time::Instant::now();
+            let mut inv_depth = Plane::filled(456, 256, 0.0f32);
+            let mut owner = Plane::filled(456, 256, u32::MAX);
+            for (k, tri) in screen.iter().enumerate() {
+                rasterize(tri, k as u32, &mut inv_depth, &mut owner);
+            }
+            let t2 = std::time::Instant::now();
+            let depth = DepthMap {
+                width: 456,
+                height: 256,
+                data: inv_depth
+                    .data
+                    .iter()
+                    .map(|&iz| if iz > 0.0 { 1.0 / iz } else { f32::INFINITY })
+                    .collect(),
+            };
+            let out = shade(&screen, &owner, &depth, &kitchen.lighting);
+            let t3 = std::time::Instant::now();
+            std::hint::black_box(out);
+            covered = screen
+                .iter()
+                .map(|t| {
+                    ((t.max[0] - t.min[0]).min(456.0) * (t.max[1] - t.min[1]).min(256.0)) as usize
+                })
+                .sum();
+            times[0] += (t1 - t0).as_secs_f64();
+            times[1] += (t2 - t1).as_secs_f64();
+            times[2] += (t3 - t2).as_secs_f64();
+        }
+        let ms = times.map(|t| t * 1e3 / n as f64);
+        eprintln!(
+            "setup {:.3} ms, raster {:.3} ms, shade {:.3} ms; {} triangles, bbox area {covered}",
+            ms[0],
+            ms[1],
+            ms[2],
+            mesh.triangle_count()
+        );
     }
 }

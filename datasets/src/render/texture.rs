@@ -41,6 +41,7 @@ const NOISE_MASK: i64 = NOISE_SIZE as i64 - 1;
 
 impl Texture {
     /// The surface colour at the in-plane coordinates `(u, v)` (metres, object space).
+    #[inline]
     pub fn shade(&self, base: Rgb, u: f32, v: f32) -> Rgb {
         match *self {
             Texture::Plain => base,
@@ -51,7 +52,7 @@ impl Texture {
             Texture::Wood { scale, amplitude } => {
                 // Rings along v, bent by low-frequency noise, plus fine fibres along u.
                 let bend = 3.0 * noise(u / (scale * 12.0), v / (scale * 3.0));
-                let rings = (std::f32::consts::TAU * (v / scale + bend)).sin();
+                let rings = ring_profile(v / scale + bend);
                 let fibres = noise(u / (scale * 4.0), v / (scale * 0.08)) - 0.5;
                 scaled(base, 1.0 + amplitude * (0.6 * rings + 0.8 * fibres))
             }
@@ -76,18 +77,36 @@ impl Texture {
     }
 }
 
+/// A smooth periodic profile in [−1, 1] with period 1 (a cheap stand-in for a sine).
+fn ring_profile(t: f32) -> f32 {
+    let f = t - fast_floor(t) as f32;
+    8.0 * f * (1.0 - f) - 1.0
+}
+
 fn tiles(base: Rgb, u: f32, v: f32, size: f32, grout_width: f32, grout: Rgb) -> Rgb {
     let (tu, tv) = (u / size, v / size);
-    let (fu, fv) = (tu - tu.floor(), tv - tv.floor());
+    let (iu, iv) = (fast_floor(tu), fast_floor(tv));
+    let (fu, fv) = (tu - iu as f32, tv - iv as f32);
     let line = grout_width / size;
     if fu < line || fv < line {
         return grout;
     }
     // Each tile gets its own slight tint, as real glazed tiles do.
-    let tile_hash = hash2(tu.floor() as i64, tv.floor() as i64);
+    let tile_hash = hash2(iu, iv);
     let tint = 0.92 + 0.16 * tile_hash;
     let fine = noise(u / (size * 0.2), v / (size * 0.2)) - 0.5;
     scaled(base, tint + 0.08 * fine)
+}
+
+/// `floor` as an integer without a libm call (the baseline x86-64 target has no rounding
+/// instruction); saturates far outside any texture coordinate.
+fn fast_floor(x: f32) -> i64 {
+    let truncated = x as i64;
+    if (truncated as f32) > x {
+        truncated - 1
+    } else {
+        truncated
+    }
 }
 
 fn scaled(c: Rgb, f: f32) -> Rgb {
@@ -96,13 +115,13 @@ fn scaled(c: Rgb, f: f32) -> Rgb {
 
 /// Tileable value noise in [0, 1], bilinearly interpolated from the precomputed table; one unit
 /// of `(x, y)` is about one feature of the coarsest octave.
+#[inline]
 pub fn noise(x: f32, y: f32) -> f32 {
     let table = noise_table();
     // The table's coarsest octave has a period of 16 texels.
     let (x, y) = (x * 16.0, y * 16.0);
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (ix, iy) = (x0 as i64, y0 as i64);
+    let (ix, iy) = (fast_floor(x), fast_floor(y));
+    let (fx, fy) = (x - ix as f32, y - iy as f32);
     let at = |i: i64, j: i64| {
         table[((j & NOISE_MASK) as usize) * NOISE_SIZE + (i & NOISE_MASK) as usize]
     };

@@ -282,6 +282,7 @@ fn counter_top(layout: &KitchenLayout, thickness: f64, plinth: f64, palette: &Pa
     mesh
 }
 
+/// The room's inside: every quad faces into the room (the renderer culls back faces).
 fn room(layout: &KitchenLayout, palette: &Palette) -> Mesh {
     let (lo, hi) = (layout.room_min, layout.room_max);
     let label = |m: Material| Material {
@@ -359,9 +360,9 @@ fn room(layout: &KitchenLayout, palette: &Palette) -> Mesh {
     mesh.append(&Mesh::quad(
         [
             p(-0.01, y, z0),
-            p(layout.length + 0.01, y, z0),
-            p(layout.length + 0.01, y, z1),
             p(-0.01, y, z1),
+            p(layout.length + 0.01, y, z1),
+            p(layout.length + 0.01, y, z0),
         ],
         tiles,
     ));

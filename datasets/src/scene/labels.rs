@@ -49,7 +49,7 @@ pub fn decode(label: u16) -> LabelKind {
         ROBOT => LabelKind::Robot,
         l if l >= PART_BASE => {
             let index = usize::from((l - PART_BASE) / 2);
-            if (l - PART_BASE) % 2 == 0 {
+            if (l - PART_BASE).is_multiple_of(2) {
                 LabelKind::Part(index)
             } else {
                 LabelKind::Handle(index)

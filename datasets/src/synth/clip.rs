@@ -119,8 +119,9 @@ struct HandKeyframe {
 
 /// Plans clip `index` of the configured set.
 pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthError> {
+    config.validate()?;
     let mut rng = clip_rng(config.seed, index);
-    let skill = config.skills[index % config.skills.len().max(1)];
+    let skill = config.skills[index % config.skills.len()];
     let kitchen = Kitchen::random(&mut rng, &config.kitchen);
     let part = *kitchen
         .parts_of_kind(skill.part_kind())
@@ -330,8 +331,9 @@ fn random_camera<R: Rng + ?Sized>(rng: &mut R, image_size: [u32; 2]) -> Intrinsi
     Intrinsics::pinhole(456, 256, fx, fy, 228.0, 128.0).resized(image_size[0], image_size[1])
 }
 
-/// A head standing in front of the part, a little to the left of the right hand, far enough
-/// back that a swinging door never reaches it.
+/// A head placed as an egocentric camera sees a hand at work: 0.5–0.8 m from the grasp, above
+/// it (crouching for low drawers), a little to the left of the right hand, and clear of the
+/// hand's and the part's whole sweep so a swinging door never reaches it.
 fn random_head<R: Rng + ?Sized>(
     rng: &mut R,
     kitchen: &Kitchen,
@@ -339,26 +341,33 @@ fn random_head<R: Rng + ?Sized>(
     keys: &[HandKeyframe],
     frames: usize,
 ) -> HeadMotion {
-    let handle = kitchen.parts[part]
-        .handle_pose(keys.first().map_or(0.0, |k| k.q))
-        .translation
-        .vector;
-    let nearest_hand = keys
+    let the_part = &kitchen.parts[part];
+    let grasps: Vec<Point3<f64>> = keys
         .iter()
-        .map(|k| k.t_world_wrist.translation.y)
-        .fold(f64::MIN, f64::max);
-    let furthest_part = keys
-        .iter()
-        .map(|k| kitchen.parts[part].handle_pose(k.q).translation.y)
-        .fold(f64::MIN, f64::max);
-    let y = rng
-        .random_range(0.5..0.75f64)
-        .max(nearest_hand + 0.3)
-        .max(furthest_part + 0.35);
+        .filter(|k| k.contact == CONTACT_FURNITURE)
+        .map(|k| k.t_world_wrist * Point3::from(GRASP_POINT))
+        .collect();
+    let reference = grasps
+        .get(grasps.len() / 2)
+        .copied()
+        .unwrap_or_else(|| Point3::from(the_part.handle_pose(0.0).translation.vector));
+    let height = (reference.z + rng.random_range(0.4..0.65)).clamp(0.9, 1.75);
+    let distance = rng.random_range(0.5..0.8f64);
+    let across = (distance.powi(2) - (height - reference.z).powi(2))
+        .max(0.0)
+        .sqrt()
+        .max(0.15);
+    let bearing = rng.random_range(0.1..0.45f64);
+    let sweep = |y: f64, k: &HandKeyframe| {
+        let panel_edge = the_part.handle_pose(k.q).translation.y + 0.06;
+        y.max(k.t_world_wrist.translation.y + 0.12)
+            .max(panel_edge + 0.2)
+    };
+    let clearance = keys.iter().fold(f64::MIN, sweep);
     let base = Point3::new(
-        handle.x + rng.random_range(0.08..0.3),
-        y,
-        rng.random_range(1.45..1.7),
+        reference.x + across * bearing.sin(),
+        (reference.y + across * bearing.cos()).max(clearance),
+        height,
     );
     HeadMotion::random(rng, base, frames)
 }

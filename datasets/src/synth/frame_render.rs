@@ -62,7 +62,7 @@ pub fn render_frame(
     }))
 }
 
-/// Up to `count` random pixels on static surfaces, lifted to the world with a few millimetres of
+/// Up to `count` random pixels on surfaces at rest, lifted to the world with a few millimetres of
 /// triangulation noise.
 fn sample_points(
     rng: &mut ChaCha8Rng,
@@ -75,6 +75,15 @@ fn sample_points(
         return Vec::new();
     };
     let (width, height) = (frame.depth.width(), frame.depth.height());
+    // SfM triangulates a drawer or door from the many frames in which it stands still (in a real
+    // video it rests at its start position before and after the narrated action), so its surface
+    // is in the reconstruction while at rest and missing once it moves.
+    let rest = plan
+        .frames
+        .first()
+        .map(|f| f.state.position(plan.part))
+        .unwrap_or(0.0);
+    let part_moved = (plan.frames[k].state.position(plan.part) - rest).abs() > 1e-6;
     let mut out = Vec::with_capacity(count);
     // Rejected pixels (hand, moving part) do not count, so allow a few retries per point.
     for _ in 0..count * 3 {
@@ -83,7 +92,8 @@ fn sample_points(
         }
         let (x, y) = (rng.random_range(0..width), rng.random_range(0..height));
         let label = frame.labels.get(x, y).unwrap_or(render::LABEL_BACKGROUND);
-        let moving = matches!(labels::decode(label), LabelKind::Part(i) | LabelKind::Handle(i) if i == plan.part);
+        let moving = part_moved
+            && matches!(labels::decode(label), LabelKind::Part(i) | LabelKind::Handle(i) if i == plan.part);
         if moving
             || matches!(
                 labels::decode(label),

@@ -53,11 +53,11 @@ impl HandModel {
         HandModel {
             size: rng.random_range(0.9..1.1),
             skin: tone.map(|c| (c + rng.random_range(-0.03..0.03f32)).clamp(0.0, 1.0)),
-            sleeve: [
-                rng.random_range(0.1..0.8),
-                rng.random_range(0.1..0.8),
-                rng.random_range(0.1..0.8),
-            ],
+            sleeve: {
+                // Clothing: mostly muted greys, blues and browns.
+                let grey = rng.random_range(0.12..0.7f32);
+                [0, 1, 2].map(|_| (grey + rng.random_range(-0.1..0.1f32)).clamp(0.0, 1.0))
+            },
         }
     }
 

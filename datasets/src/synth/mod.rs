@@ -74,7 +74,7 @@ impl Default for SynthConfig {
             padding_frames: [3, 8],
             image_size: [456, 256],
             jpeg_quality: 90,
-            points_per_video: 2000,
+            points_per_video: 10_000,
             unregistered_fraction: 0.03,
             scale_range: [0.2, 5.0],
             kitchen: KitchenConfig::default(),
@@ -312,33 +312,33 @@ fn write_root(
 }
 
 /// Moves the finished `staging` folder to `target`, replacing an existing `target` only when
-/// `overwrite`: the old folder is first renamed aside, so `target` is never half-written.
+/// `overwrite`: the old folder is first renamed aside (and put back if the swap fails), so
+/// `target` is never half-written.
 fn replace_dir(staging: PathBuf, target: &Path, overwrite: bool) -> Result<(), SynthError> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| SynthError::Io { path, source }
-    };
-    let cleanup = |e: SynthError| {
+    let failed = |path: &Path, source: std::io::Error| {
         let _ = std::fs::remove_dir_all(&staging);
-        e
-    };
-    if target.exists() {
-        if !overwrite {
-            return Err(cleanup(SynthError::OutputExists(target.to_path_buf())));
+        SynthError::Io {
+            path: path.to_path_buf(),
+            source,
         }
-        let aside = staging.with_extension("old");
-        std::fs::rename(target, &aside)
-            .map_err(io(target))
-            .map_err(cleanup)?;
-        std::fs::rename(&staging, target)
-            .map_err(io(target))
-            .map_err(cleanup)?;
-        std::fs::remove_dir_all(&aside).map_err(io(&aside))?;
-        return Ok(());
+    };
+    if !target.exists() {
+        return std::fs::rename(&staging, target).map_err(|e| failed(target, e));
     }
-    std::fs::rename(&staging, target)
-        .map_err(io(target))
-        .map_err(cleanup)
+    if !overwrite {
+        let _ = std::fs::remove_dir_all(&staging);
+        return Err(SynthError::OutputExists(target.to_path_buf()));
+    }
+    let aside = staging.with_extension("old");
+    std::fs::rename(target, &aside).map_err(|e| failed(target, e))?;
+    if let Err(e) = std::fs::rename(&staging, target) {
+        let _ = std::fs::rename(&aside, target);
+        return Err(failed(target, e));
+    }
+    std::fs::remove_dir_all(&aside).map_err(|source| SynthError::Io {
+        path: aside.clone(),
+        source,
+    })
 }
 
 #[cfg(test)]

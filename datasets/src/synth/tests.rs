@@ -462,5 +462,93 @@ fn preview() {
     let start = std::time::Instant::now();
     let summary = generate(Path::new(&dir), &config, &quiet).expect("generate");
     eprintln!("{summary:?} in {:.2} s", start.elapsed().as_secs_f64());
+    // A contact sheet: one row per clip, columns at the clip's start, middle, stop and after.
+    let (w, h) = (config.image_size[0], config.image_size[1]);
+    let mut sheet = image::RgbImage::new(w * 4, h * config.clips as u32);
+    for c in 0..config.clips {
+        let plan = plan_clip(&config, c).expect("plan");
+        let mid = (plan.start_frame + plan.stop_frame) / 2;
+        let picks = [
+            plan.start_frame,
+            mid,
+            plan.stop_frame,
+            plan.frames.len() as u64,
+        ];
+        for (col, frame) in picks.iter().enumerate() {
+            let path = frame_path(
+                Path::new(&dir),
+                &plan.participant_id,
+                &plan.video_id,
+                *frame,
+            );
+            let img = image::open(&path).expect("frame").to_rgb8();
+            image::imageops::replace(
+                &mut sheet,
+                &img,
+                i64::from(w) * col as i64,
+                i64::from(h) * c as i64,
+            );
+        }
+    }
+    sheet
+        .save(Path::new(&dir).join("sheet.png"))
+        .expect("save sheet");
     let _ = LabelKind::Hand;
+}
+
+/// Not a test: where a frame's render time goes.
+#[test]
+#[ignore]
+fn render_breakdown() {
+    let config = SynthConfig::default();
+    let plan = plan_clip(&config, 0).expect("plan");
+    let n = plan.frames.len();
+    let time = |label: &str, f: &dyn Fn(usize)| {
+        let start = std::time::Instant::now();
+        for k in 0..n {
+            f(k);
+        }
+        eprintln!(
+            "{label}: {:.3} ms/frame",
+            start.elapsed().as_secs_f64() * 1e3 / n as f64
+        );
+    };
+    let scene = |k: usize, plain: bool| {
+        let frame = &plan.frames[k];
+        let mut world = plan.kitchen.mesh(&frame.state);
+        world.append(
+            &plan
+                .hand
+                .mesh(&frame.t_world_wrist, frame.grip, &frame.elbow),
+        );
+        if plain {
+            world
+                .triangles
+                .iter_mut()
+                .for_each(|t| t.material.texture = render::Texture::Plain);
+        }
+        world
+    };
+    eprintln!("triangles: {}", scene(0, false).triangle_count());
+    time("build meshes", &|k| {
+        std::hint::black_box(scene(k, false));
+    });
+    time("build + render plain", &|k| {
+        let world = scene(k, true);
+        std::hint::black_box(render::render(
+            &[&world],
+            &plan.kitchen.lighting,
+            &plan.camera,
+            &plan.frames[k].t_cw,
+        ));
+    });
+    time("build + render textured", &|k| {
+        let world = scene(k, false);
+        std::hint::black_box(render::render(
+            &[&world],
+            &plan.kitchen.lighting,
+            &plan.camera,
+            &plan.frames[k].t_cw,
+        ));
+    });
 }
