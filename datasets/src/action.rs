@@ -208,14 +208,13 @@ mod tests {
         let mut out = vec![pose([0.1, -0.2, 0.6], [0.0, 0.0, 0.0])];
         for e in eps {
             for axis in [
-                [1.0, 0.0, 0.0],
+                [1.0f64, 0.0, 0.0],
                 [0.0, 1.0, 0.0],
                 [0.0, 0.0, 1.0],
                 [0.577, 0.577, 0.577],
             ] {
                 for angle in [PI - e, -(PI - e), e] {
-                    let n =
-                        (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2] as f64).sqrt();
+                    let n: f64 = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
                     out.push(pose(
                         [0.05 * angle, 0.3, 0.8 - 0.1 * e],
                         [

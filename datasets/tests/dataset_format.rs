@@ -3,7 +3,9 @@
 use image::RgbImage;
 use zm_datasets::action::ActionRepr;
 use zm_datasets::camera::Intrinsics;
-use zm_datasets::format::{ClipInfo, DatasetReader, DatasetSpec, DatasetWriter, ROW_GROUP_ROWS, SampleRow};
+use zm_datasets::format::{
+    ClipInfo, DatasetReader, DatasetSpec, DatasetWriter, ROW_GROUP_ROWS, SampleRow,
+};
 use zm_datasets::taxonomy::Skill;
 
 const CHUNK: usize = 4;
@@ -26,7 +28,9 @@ fn row(i: usize) -> SampleRow {
         frame: i as u64 + 1,
         state: [i as f32, 1.0, 2.0, 3.0, 4.0, 5.0],
         action: (0..CHUNK * 6).map(|k| (i * 100 + k) as f32).collect(),
-        action_is_pad: (0..CHUNK).map(|k| k == CHUNK - 1 && i % 2 == 0).collect(),
+        action_is_pad: (0..CHUNK)
+            .map(|k| k == CHUNK - 1 && i.is_multiple_of(2))
+            .collect(),
         image: format!("frames/0/frame_{:010}.jpg", i + 1),
     }
 }
@@ -85,7 +89,10 @@ fn round_trip_across_row_groups() {
     // Statistics skip padded chunks: only odd rows have no padding.
     let stats = &reader.manifest().stats;
     assert_eq!(stats.state.count, n as u64);
-    assert_eq!(stats.action.count, (0..n).filter(|i| i % 2 == 1).count() as u64);
+    assert_eq!(
+        stats.action.count,
+        (0..n).filter(|i| !i.is_multiple_of(2)).count() as u64
+    );
 }
 
 #[test]
@@ -116,11 +123,15 @@ fn damage_is_detected() {
     let samples = dir.join("samples.parquet");
     let bytes = std::fs::read(&samples).unwrap();
     std::fs::write(&samples, &bytes[..bytes.len() / 2]).unwrap();
-    let err = DatasetReader::open(&dir).err().expect("truncated parquet must not open");
+    let err = DatasetReader::open(&dir)
+        .err()
+        .expect("truncated parquet must not open");
     assert!(err.to_string().contains("samples.parquet"), "{err}");
 
     std::fs::write(dir.join("manifest.json"), b"{\"format_version\": 1").unwrap();
-    let err = DatasetReader::open(&dir).err().expect("truncated manifest must not open");
+    let err = DatasetReader::open(&dir)
+        .err()
+        .expect("truncated manifest must not open");
     assert!(err.to_string().contains("manifest.json"), "{err}");
 }
 

@@ -14,8 +14,21 @@ use zm_datasets::synth::truth::{SynthTruth, read_truth};
 use zm_datasets::synth::{DetectorNoise, SynthConfig, SynthSkill, generate};
 use zm_datasets::taxonomy::{Skill, Taxonomy};
 
-fn synth(dir: &Path, skills: Vec<SynthSkill>, clips: usize, seed: u64, detector: DetectorNoise) -> SynthTruth {
-    let config = SynthConfig { skills, clips, seed, detector, frames_per_clip: [45, 60], ..SynthConfig::default() };
+fn synth(
+    dir: &Path,
+    skills: Vec<SynthSkill>,
+    clips: usize,
+    seed: u64,
+    detector: DetectorNoise,
+) -> SynthTruth {
+    let config = SynthConfig {
+        skills,
+        clips,
+        seed,
+        detector,
+        frames_per_clip: [45, 60],
+        ..SynthConfig::default()
+    };
     generate(dir, &config, &|_| {}).expect("synth");
     read_truth(&dir.join("synth_truth.json")).expect("truth")
 }
@@ -42,7 +55,11 @@ struct Errors {
 fn compare(dataset: &Path, truth: &SynthTruth) -> Errors {
     let reader = DatasetReader::open(dataset).expect("open dataset");
     let m = reader.manifest().clone();
-    let mut errors = Errors { scale: Vec::new(), position_m: Vec::new(), rotation_rad: Vec::new() };
+    let mut errors = Errors {
+        scale: Vec::new(),
+        position_m: Vec::new(),
+        rotation_rad: Vec::new(),
+    };
     for clip in &m.clips {
         let video = &truth.videos[&clip.video_id];
         errors.scale.push((clip.scale / video.scale - 1.0).abs());
@@ -52,7 +69,11 @@ fn compare(dataset: &Path, truth: &SynthTruth) -> Errors {
         .iter()
         .map(|c| {
             let video = &truth.videos[&c.video_id];
-            let t = video.clips.iter().find(|t| t.narration_id == c.narration_id).expect("clip truth");
+            let t = video
+                .clips
+                .iter()
+                .find(|t| t.narration_id == c.narration_id)
+                .expect("clip truth");
             (c.clip_index, t)
         })
         .collect();
@@ -67,12 +88,18 @@ fn compare(dataset: &Path, truth: &SynthTruth) -> Errors {
             if row.action_is_pad[k] {
                 continue;
             }
-            let Some(w) = t.wrist_pose(frame + (k as u64 + 1) * m.stride as u64) else { continue };
+            let Some(w) = t.wrist_pose(frame + (k as u64 + 1) * m.stride as u64) else {
+                continue;
+            };
             let expected = t_cw * w;
             let a: [f64; 6] = std::array::from_fn(|i| f64::from(row.action[k * 6 + i]));
             let got = m.action_repr.decode(&current, &a);
-            errors.position_m.push((got.translation.vector - expected.translation.vector).norm());
-            errors.rotation_rad.push(got.rotation.angle_to(&expected.rotation));
+            errors
+                .position_m
+                .push((got.translation.vector - expected.translation.vector).norm());
+            errors
+                .rotation_rad
+                .push(got.rotation.angle_to(&expected.rotation));
         }
     }
     errors
@@ -85,14 +112,28 @@ fn percentile(values: &[f64], p: f64) -> f64 {
 }
 
 fn curate_one(raw: &Path, out: &Path, skill: Skill, options: &CurateOptions) {
-    curate(raw, out, Some(skill), &Taxonomy::default_mapping(), options, &ProgressBar::hidden()).expect("curate");
+    curate(
+        raw,
+        out,
+        Some(skill),
+        &Taxonomy::default_mapping(),
+        options,
+        &ProgressBar::hidden(),
+    )
+    .expect("curate");
 }
 
 #[test]
 fn curation_recovers_scale_and_camera_frame_chunks() {
     let tmp = tempfile::tempdir().unwrap();
     let raw = tmp.path().join("raw");
-    let truth = synth(&raw, vec![SynthSkill::SlideOpening, SynthSkill::HingeOpening], 6, 7, exact_detector());
+    let truth = synth(
+        &raw,
+        vec![SynthSkill::SlideOpening, SynthSkill::HingeOpening],
+        6,
+        7,
+        exact_detector(),
+    );
     for skill in [Skill::SlideOpening, Skill::HingeOpening] {
         let out = tmp.path().join(skill.name());
         curate_one(&raw, &out, skill, &CurateOptions::default());
@@ -112,9 +153,21 @@ fn curation_recovers_scale_and_camera_frame_chunks() {
         // The scale is the hardest quantity: a door's edge can hide the touched surface behind
         // background points. Typical videos must be within 5 %, none far off.
         let median_scale = percentile(&e.scale, 0.5);
-        assert!(!e.scale.is_empty() && median_scale <= 0.05, "{skill}: median scale error {:.1} %", 100.0 * median_scale);
-        assert!(worst_scale <= 0.15, "{skill}: scale off by {:.1} %", 100.0 * worst_scale);
-        assert!(p95_m <= 0.01, "{skill}: p95 position error {:.1} mm", 1e3 * p95_m);
+        assert!(
+            !e.scale.is_empty() && median_scale <= 0.05,
+            "{skill}: median scale error {:.1} %",
+            100.0 * median_scale
+        );
+        assert!(
+            worst_scale <= 0.15,
+            "{skill}: scale off by {:.1} %",
+            100.0 * worst_scale
+        );
+        assert!(
+            p95_m <= 0.01,
+            "{skill}: p95 position error {:.1} mm",
+            1e3 * p95_m
+        );
         assert!(p95_deg <= 1.0, "{skill}: p95 rotation error {p95_deg:.2}°");
     }
 }
@@ -123,11 +176,25 @@ fn curation_recovers_scale_and_camera_frame_chunks() {
 fn without_sfm_the_chunks_carry_camera_motion() {
     let tmp = tempfile::tempdir().unwrap();
     let raw = tmp.path().join("raw");
-    let truth = synth(&raw, vec![SynthSkill::SlideOpening], 3, 11, exact_detector());
+    let truth = synth(
+        &raw,
+        vec![SynthSkill::SlideOpening],
+        3,
+        11,
+        exact_detector(),
+    );
     let with = tmp.path().join("sfm");
     let without = tmp.path().join("nosfm");
     curate_one(&raw, &with, Skill::SlideOpening, &CurateOptions::default());
-    curate_one(&raw, &without, Skill::SlideOpening, &CurateOptions { sfm: false, ..CurateOptions::default() });
+    curate_one(
+        &raw,
+        &without,
+        Skill::SlideOpening,
+        &CurateOptions {
+            sfm: false,
+            ..CurateOptions::default()
+        },
+    );
     let e_with = compare(&with, &truth);
     let e_without = compare(&without, &truth);
     let median = |v: &[f64]| percentile(v, 0.5);
@@ -144,13 +211,30 @@ fn without_sfm_the_chunks_carry_camera_motion() {
 fn noisy_detections_still_give_the_scale() {
     let tmp = tempfile::tempdir().unwrap();
     let raw = tmp.path().join("raw");
-    let truth = synth(&raw, vec![SynthSkill::SlideOpening], 4, 3, DetectorNoise::default());
+    let truth = synth(
+        &raw,
+        vec![SynthSkill::SlideOpening],
+        4,
+        3,
+        DetectorNoise::default(),
+    );
     let out = tmp.path().join("ds");
-    curate_one(&raw, &out, Skill::SlideOpening, &CurateOptions { action_repr: ActionRepr::RelTRelO, ..Default::default() });
+    curate_one(
+        &raw,
+        &out,
+        Skill::SlideOpening,
+        &CurateOptions {
+            action_repr: ActionRepr::RelTRelO,
+            ..Default::default()
+        },
+    );
     let e = compare(&out, &truth);
     println!(
         "noisy: scale errors {:?} %, median chunk error {:.1} mm / {:.2}°",
-        e.scale.iter().map(|s| (1000.0 * s).round() / 10.0).collect::<Vec<_>>(),
+        e.scale
+            .iter()
+            .map(|s| (1000.0 * s).round() / 10.0)
+            .collect::<Vec<_>>(),
         1e3 * percentile(&e.position_m, 0.5),
         percentile(&e.rotation_rad, 0.5).to_degrees()
     );

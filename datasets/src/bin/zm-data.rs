@@ -18,7 +18,11 @@ use zm_datasets::synth::{SynthConfig, SynthProgress, SynthSkill, generate};
 use zm_datasets::taxonomy::{Skill, Taxonomy};
 
 #[derive(Parser)]
-#[command(name = "zm-data", version, about = "Make, curate and inspect 6-D wrist-trajectory datasets from egocentric human video")]
+#[command(
+    name = "zm-data",
+    version,
+    about = "Make, curate and inspect 6-D wrist-trajectory datasets from egocentric human video"
+)]
 struct Cli {
     /// Print machine-readable JSON instead of text.
     #[arg(long, global = true)]
@@ -146,9 +150,11 @@ fn bar(json: bool, what: &str) -> ProgressBar {
     }
     let bar = ProgressBar::new(0);
     bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} clips  {elapsed_precise} (eta {eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} clips  {elapsed_precise} (eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     bar.set_message(what.to_string());
     bar.enable_steady_tick(Duration::from_millis(200));
@@ -165,15 +171,18 @@ fn synth(a: &SynthArgs, json: bool) -> Result<()> {
     };
     let progress = bar(json, "synth");
     progress.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames  {elapsed_precise} (eta {eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} frames  {elapsed_precise} (eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     let report = |p: SynthProgress| {
         progress.set_length(p.frames_total as u64);
         progress.set_position(p.frames_done as u64);
     };
-    let summary = generate(&a.out, &config, &report).with_context(|| format!("synth into {}", a.out.display()))?;
+    let summary = generate(&a.out, &config, &report)
+        .with_context(|| format!("synth into {}", a.out.display()))?;
     progress.finish_and_clear();
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -214,7 +223,14 @@ fn run_curate(a: &CurateArgs, json: bool) -> Result<()> {
         bail!("--chunk must be at least 1");
     }
     let progress = bar(json, "curate");
-    let curated = curate(&a.epic_root, &a.out, a.skill, &taxonomy, &options, &progress)?;
+    let curated = curate(
+        &a.epic_root,
+        &a.out,
+        a.skill,
+        &taxonomy,
+        &options,
+        &progress,
+    )?;
     progress.finish_and_clear();
     if json {
         let out: Vec<_> = curated
@@ -250,26 +266,52 @@ fn inspect(dir: &Path, verify: bool, json: bool) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("{}: skill {}, {} samples in {} clips", dir.display(), m.skill, m.samples, m.clips.len());
+    println!(
+        "{}: skill {}, {} samples in {} clips",
+        dir.display(),
+        m.skill,
+        m.samples,
+        m.clips.len()
+    );
     println!(
         "  action {} (chunk {}, stride {}), {}, frames {}×{}",
         m.action_repr,
         m.chunk,
         m.stride,
-        if m.sfm { "SfM camera frames" } else { "w/o SfM" },
+        if m.sfm {
+            "SfM camera frames"
+        } else {
+            "w/o SfM"
+        },
         m.image_width,
         m.image_height
     );
-    let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:+.3}")).collect::<Vec<_>>().join(" ");
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:+.3}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     println!("  state mean [{}]", fmt(&m.stats.state.mean));
     println!("  state std  [{}]", fmt(&m.stats.state.std));
     let last = m.chunk.saturating_sub(1) * 6;
     if m.stats.action.mean.len() >= last + 6 {
-        println!("  action step {} mean [{}]", m.chunk, fmt(&m.stats.action.mean[last..last + 6]));
-        println!("  action step {} std  [{}]", m.chunk, fmt(&m.stats.action.std[last..last + 6]));
+        println!(
+            "  action step {} mean [{}]",
+            m.chunk,
+            fmt(&m.stats.action.mean[last..last + 6])
+        );
+        println!(
+            "  action step {} std  [{}]",
+            m.chunk,
+            fmt(&m.stats.action.std[last..last + 6])
+        );
     }
     for c in &m.clips {
-        println!("  clip {:>3} {:<24} {:>5} samples  scale {:.4} SfM units/m", c.clip_index, c.narration_id, c.samples, c.scale);
+        println!(
+            "  clip {:>3} {:<24} {:>5} samples  scale {:.4} SfM units/m",
+            c.clip_index, c.narration_id, c.samples, c.scale
+        );
     }
     if verify {
         println!("  checksums: all {} files match", m.files.len());
@@ -282,20 +324,58 @@ fn cameras(file: &Path, json: bool) -> Result<()> {
     let summary = fields.summary();
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
+    let k = &summary.intrinsics;
+    println!(
+        "{}: camera {} {}×{}",
+        file.display(),
+        summary.camera_id,
+        k.width,
+        k.height
+    );
+    println!(
+        "  fx {:.2} fy {:.2} cx {:.2} cy {:.2}  distortion {:?}",
+        k.fx, k.fy, k.cx, k.cy, k.distortion
+    );
+    match (summary.first_frame, summary.last_frame) {
+        (Some(a), Some(b)) => println!(
+            "  {} registered frames in {a}..={b} ({} unregistered, longest gap {})",
+            summary.frames_registered, summary.frames_missing, summary.longest_gap
+        ),
+        _ => println!("  no registered frame"),
+    }
+    println!(
+        "  {} sparse points, camera path {:.3} SfM units",
+        summary.points, summary.camera_path_length
+    );
+    if let Some(d) = summary.median_depth {
+        println!(
+            "  median point depth {d:.3} SfM units (over {} frames)",
+            summary.depth_frames_sampled
+        );
+    }
+    if let Some(b) = summary.points_bbox {
+        println!(
+            "  points box min {:?} max {:?}",
+            b.min.map(|v| (v * 1e3).round() / 1e3),
+            b.max.map(|v| (v * 1e3).round() / 1e3)
+        );
     }
     Ok(())
 }
 
 fn wrist(path: &Path, convention: WristConvention, json: bool) -> Result<()> {
     let hands = read_hands(path)?;
-    let w = wrist_pose(&hands, convention).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let w =
+        wrist_pose(&hands, convention).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let q = w.qpos_euler();
     if json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&json!({"hand": w.side.key(), "convention": convention.name(), "qpos_xyz_euler_xyz": q, "confidence": w.confidence, "contact": w.contact}))?
+            serde_json::to_string_pretty(
+                &json!({"hand": w.side.key(), "convention": convention.name(), "qpos_xyz_euler_xyz": q, "confidence": w.confidence, "contact": w.contact})
+            )?
         );
     } else {
         println!(

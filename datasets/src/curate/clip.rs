@@ -39,7 +39,11 @@ pub(crate) fn read_wrists(
     let mut out = BTreeMap::new();
     for frame in narration.start_frame..=narration.stop_frame {
         let json = dir.join(frame_file_name(frame, "json"));
-        let path = if json.exists() { json } else { dir.join(frame_file_name(frame, "npz")) };
+        let path = if json.exists() {
+            json
+        } else {
+            dir.join(frame_file_name(frame, "npz"))
+        };
         if !path.exists() {
             *dropped.entry(DropReason::NoHandFile).or_default() += 1;
             continue;
@@ -52,13 +56,26 @@ pub(crate) fn read_wrists(
                 Err(NoWrist::NonFinite) => Some(DropReason::NonFinite),
                 Ok(w) if w.confidence < options.min_confidence => Some(DropReason::LowConfidence),
                 Ok(wrist) => {
-                    let touching = matches!(wrist.contact, Some(CONTACT_PORTABLE | CONTACT_FURNITURE));
+                    let touching =
+                        matches!(wrist.contact, Some(CONTACT_PORTABLE | CONTACT_FURNITURE));
                     let deepest_joint = hands
                         .hand(wrist.side)
-                        .and_then(|h| h.joints.iter().max_by(|a, b| a[2].total_cmp(&b[2])).copied())
+                        .and_then(|h| {
+                            h.joints
+                                .iter()
+                                .max_by(|a, b| a[2].total_cmp(&b[2]))
+                                .copied()
+                        })
                         .map(Point3::from)
                         .unwrap_or_else(|| Point3::from(wrist.pose.translation.vector));
-                    out.insert(frame, Detection { wrist, touching, deepest_joint });
+                    out.insert(
+                        frame,
+                        Detection {
+                            wrist,
+                            touching,
+                            deepest_joint,
+                        },
+                    );
                     None
                 }
             },
@@ -104,14 +121,28 @@ pub(crate) fn build_clip(
     let skip = |mut report: ClipReport, why: String, dropped| {
         report.skipped = Some(why);
         report.dropped = dropped;
-        Ok(ClipOutput { info: clip_info(narration, video, options), rows: Vec::new(), report })
+        Ok(ClipOutput {
+            info: clip_info(narration, video, options),
+            rows: Vec::new(),
+            report,
+        })
     };
     let (fields, scale) = match (options.sfm, video.fields, video.scale) {
         (false, _, _) => (None, 1.0),
         (true, Some(f), Some(s)) => (Some(f), s.scale),
-        (true, None, _) => return skip(report, "no EPIC-Fields cameras for the video".into(), dropped),
+        (true, None, _) => {
+            return skip(
+                report,
+                "no EPIC-Fields cameras for the video".into(),
+                dropped,
+            );
+        }
         (true, Some(_), None) => {
-            return skip(report, "no frame supports a scale estimate for the video".into(), dropped);
+            return skip(
+                report,
+                "no frame supports a scale estimate for the video".into(),
+                dropped,
+            );
         }
     };
     let first_contact = detections.iter().find(|(_, d)| d.touching).map(|(f, _)| *f);
@@ -133,9 +164,15 @@ pub(crate) fn build_clip(
             },
         };
         let in_camera = det.wrist.pose;
-        trajectory
-            .observations
-            .insert(frame, Observation { frame, in_camera, in_world: t_cw.inverse() * in_camera, t_cw });
+        trajectory.observations.insert(
+            frame,
+            Observation {
+                frame,
+                in_camera,
+                in_world: t_cw.inverse() * in_camera,
+                t_cw,
+            },
+        );
     }
     let jumps = trajectory.drop_jumps(JUMP_RADIUS, options.max_jump_m, options.max_jump_rad);
     if jumps > 0 {
@@ -145,13 +182,22 @@ pub(crate) fn build_clip(
     let mut rows = Vec::new();
     let frames: Vec<u64> = trajectory.observations.keys().copied().collect();
     for frame in frames {
-        let future =
-            trajectory.future_in_current_camera(frame, video.stride, options.chunk, options.max_gap_frames);
+        let future = trajectory.future_in_current_camera(
+            frame,
+            video.stride,
+            options.chunk,
+            options.max_gap_frames,
+        );
         if future.is_empty() {
             *dropped.entry(DropReason::NoFuture).or_default() += 1;
             continue;
         }
-        let source = frame_path(video.root, &narration.participant_id, &narration.video_id, frame);
+        let source = frame_path(
+            video.root,
+            &narration.participant_id,
+            &narration.video_id,
+            frame,
+        );
         let relative = format!("{clip_dir}/{}", frame_file_name(frame, "jpg"));
         if copy_frame(&source, dataset_root, &relative, options.image_size).is_err() {
             *dropped.entry(DropReason::BadFrameImage).or_default() += 1;
@@ -172,7 +218,15 @@ pub(crate) fn build_clip(
     if rows.is_empty() {
         return skip(report, "no frame survived filtering".into(), dropped);
     }
-    if write_goal(video.root, narration, dataset_root, &info.goal_image, options).is_err() {
+    if write_goal(
+        video.root,
+        narration,
+        dataset_root,
+        &info.goal_image,
+        options,
+    )
+    .is_err()
+    {
         return skip(report, "no readable goal frame".into(), dropped);
     }
     report.samples = rows.len() as u64;
@@ -182,14 +236,16 @@ pub(crate) fn build_clip(
 
 /// `T_cw` with its translation turned from SfM units into metres.
 fn metric(t_cw: &Pose, scale: f64) -> Pose {
-    Isometry3::from_parts(Translation3::from(t_cw.translation.vector / scale), t_cw.rotation)
+    Isometry3::from_parts(
+        Translation3::from(t_cw.translation.vector / scale),
+        t_cw.rotation,
+    )
 }
 
 fn clip_info(narration: &Narration, video: &VideoContext<'_>, options: &CurateOptions) -> ClipInfo {
-    let camera = video
-        .fields
-        .map(|f| f.camera)
-        .unwrap_or_else(|| crate::camera::Intrinsics::pinhole(456, 256, 250.0, 250.0, 228.0, 128.0));
+    let camera = video.fields.map(|f| f.camera).unwrap_or_else(|| {
+        crate::camera::Intrinsics::pinhole(456, 256, 250.0, 250.0, 228.0, 128.0)
+    });
     ClipInfo {
         clip_index: 0,
         narration_id: narration.narration_id.clone(),
@@ -201,9 +257,17 @@ fn clip_info(narration: &Narration, video: &VideoContext<'_>, options: &CurateOp
     }
 }
 
-fn copy_frame(source: &Path, dataset_root: &Path, relative: &str, size: (u32, u32)) -> Result<(), DatasetError> {
+fn copy_frame(
+    source: &Path,
+    dataset_root: &Path,
+    relative: &str,
+    size: (u32, u32),
+) -> Result<(), DatasetError> {
     let image = image::open(source)
-        .map_err(|e| DatasetError::Image { path: source.to_path_buf(), message: e.to_string() })?
+        .map_err(|e| DatasetError::Image {
+            path: source.to_path_buf(),
+            message: e.to_string(),
+        })?
         .to_rgb8();
     DatasetWriter::write_image(dataset_root, relative, &image, size)
 }
@@ -218,7 +282,10 @@ fn write_goal(
     options: &CurateOptions,
 ) -> Result<(), DatasetError> {
     let mut last_err = None;
-    for frame in (narration.start_frame..=narration.stop_frame).rev().take(30) {
+    for frame in (narration.start_frame..=narration.stop_frame)
+        .rev()
+        .take(30)
+    {
         let source = frame_path(root, &narration.participant_id, &narration.video_id, frame);
         match copy_frame(&source, dataset_root, relative, options.image_size) {
             Ok(()) => return Ok(()),

@@ -25,7 +25,9 @@ pub use report::{ClipReport, CurationReport, DropReason};
 pub use scale::ScaleEstimate;
 pub use trajectory::{Observation, Trajectory};
 
-use crate::epic::{ClassEntry, EpicFields, Narration, read_annotations, read_classes, read_epic_fields};
+use crate::epic::{
+    ClassEntry, EpicFields, Narration, read_annotations, read_classes, read_epic_fields,
+};
 use crate::error::ReadError;
 use crate::format::{DatasetError, DatasetSpec, DatasetWriter, Manifest, REPORT_FILE};
 use crate::taxonomy::{Skill, Taxonomy};
@@ -60,7 +62,10 @@ pub struct Curated {
 }
 
 /// The narrations of an EPIC root, by skill.
-pub fn select_clips(root: &Path, taxonomy: &Taxonomy) -> Result<BTreeMap<Skill, Vec<Narration>>, ReadError> {
+pub fn select_clips(
+    root: &Path,
+    taxonomy: &Taxonomy,
+) -> Result<BTreeMap<Skill, Vec<Narration>>, ReadError> {
     let annotations = root.join("annotations");
     let mut narrations = Vec::new();
     for (i, name) in ANNOTATION_FILES.iter().enumerate() {
@@ -74,7 +79,10 @@ pub fn select_clips(root: &Path, taxonomy: &Taxonomy) -> Result<BTreeMap<Skill, 
         if !path.exists() {
             return Ok(BTreeMap::new());
         }
-        Ok(read_classes(&path)?.into_iter().map(|c| (c.id, c)).collect())
+        Ok(read_classes(&path)?
+            .into_iter()
+            .map(|c| (c.id, c))
+            .collect())
     };
     let verbs = classes("EPIC_100_verb_classes.csv")?;
     let nouns = classes("EPIC_100_noun_classes.csv")?;
@@ -106,12 +114,22 @@ pub fn curate(
         Some(s) => {
             let clips = selected.remove(&s).unwrap_or_default();
             if clips.is_empty() {
-                return Err(CurateError::NoClips { root: root.to_path_buf(), skill: s.to_string() });
+                return Err(CurateError::NoClips {
+                    root: root.to_path_buf(),
+                    skill: s.to_string(),
+                });
             }
             vec![(s, clips, out.to_path_buf())]
         }
-        None if selected.is_empty() => return Err(CurateError::NothingToCurate { root: root.to_path_buf() }),
-        None => selected.into_iter().map(|(s, c)| (s, c, out.join(s.name()))).collect(),
+        None if selected.is_empty() => {
+            return Err(CurateError::NothingToCurate {
+                root: root.to_path_buf(),
+            });
+        }
+        None => selected
+            .into_iter()
+            .map(|(s, c)| (s, c, out.join(s.name())))
+            .collect(),
     };
     progress.set_length(jobs.iter().map(|(_, c, _)| c.len() as u64).sum());
     jobs.into_iter()
@@ -130,7 +148,9 @@ fn curate_skill(
     let started = Instant::now();
     let fps = estimate_fps(&clips);
     let global_fps = median_fps(&fps);
-    let stride = options.stride.unwrap_or_else(|| (global_fps * options.step_seconds).round().max(1.0) as usize);
+    let stride = options
+        .stride
+        .unwrap_or_else(|| (global_fps * options.step_seconds).round().max(1.0) as usize);
     let spec = DatasetSpec {
         skill,
         action_repr: options.action_repr,
@@ -165,7 +185,16 @@ fn curate_skill(
             .par_iter()
             .map(|(video, narrations)| {
                 let fps = report.fps.get(video).copied().unwrap_or(global_fps);
-                curate_video(root, video, narrations, fps, stride as u64, options, &staging, progress)
+                curate_video(
+                    root,
+                    video,
+                    narrations,
+                    fps,
+                    stride as u64,
+                    options,
+                    &staging,
+                    progress,
+                )
             })
             .collect();
         for result in results {
@@ -184,7 +213,10 @@ fn curate_skill(
     }
     report.seconds = started.elapsed().as_secs_f64();
     if report.samples == 0 {
-        return Err(CurateError::AllRejected { skill, report: report.human() });
+        return Err(CurateError::AllRejected {
+            skill,
+            report: report.human(),
+        });
     }
     let report_path = writer.root().join(REPORT_FILE);
     let json = serde_json::to_vec_pretty(&report).map_err(|e| DatasetError::Field {
@@ -194,7 +226,11 @@ fn curate_skill(
     })?;
     std::fs::write(&report_path, json).map_err(|e| DatasetError::io(&report_path, e))?;
     let manifest = writer.finish()?;
-    Ok(Curated { dir: dir.to_path_buf(), manifest, report })
+    Ok(Curated {
+        dir: dir.to_path_buf(),
+        manifest,
+        report,
+    })
 }
 
 struct VideoOutput {
@@ -215,8 +251,11 @@ fn curate_video(
     progress: &ProgressBar,
 ) -> Result<VideoOutput, CurateError> {
     let fields_path = root.join("fields").join(format!("{video}.json"));
-    let fields: Option<EpicFields> =
-        if options.sfm && fields_path.exists() { Some(read_epic_fields(&fields_path)?) } else { None };
+    let fields: Option<EpicFields> = if options.sfm && fields_path.exists() {
+        Some(read_epic_fields(&fields_path)?)
+    } else {
+        None
+    };
     let mut wrists = Vec::with_capacity(narrations.len());
     for n in narrations {
         let mut dropped = BTreeMap::new();
@@ -228,17 +267,30 @@ fn curate_video(
         let ratios: Vec<f64> = wrists
             .iter()
             .flat_map(|(d, _)| d.iter().filter(|(_, d)| d.touching).take(onset))
-            .flat_map(|(frame, d)| scale::window_ratios(f, *frame, &d.deepest_joint, options.scale_window_px))
+            .flat_map(|(frame, d)| {
+                scale::window_ratios(f, *frame, &d.deepest_joint, options.scale_window_px)
+            })
             .collect();
         scale::nearest_cluster_ratio(&ratios, options.scale_bandwidth)
     });
-    let context = VideoContext { root, fields: fields.as_ref(), scale: scale.as_ref(), stride };
+    let context = VideoContext {
+        root,
+        fields: fields.as_ref(),
+        scale: scale.as_ref(),
+        stride,
+    };
     let mut clips = Vec::with_capacity(narrations.len());
     for (n, (detections, dropped)) in narrations.iter().zip(wrists) {
-        clips.push(build_clip(&context, n, detections, dropped, options, staging)?);
+        clips.push(build_clip(
+            &context, n, detections, dropped, options, staging,
+        )?);
         progress.inc(1);
     }
-    Ok(VideoOutput { video: video.to_string(), scale, clips })
+    Ok(VideoOutput {
+        video: video.to_string(),
+        scale,
+        clips,
+    })
 }
 
 /// Frames per second of each video, from its annotations: frame span over time span.
@@ -247,10 +299,16 @@ fn estimate_fps(clips: &[Narration]) -> BTreeMap<String, f64> {
     for c in clips {
         let dt = c.stop_timestamp - c.start_timestamp;
         if dt > 0.2 && c.stop_frame > c.start_frame {
-            by_video.entry(c.video_id.clone()).or_default().push((c.stop_frame - c.start_frame) as f64 / dt);
+            by_video
+                .entry(c.video_id.clone())
+                .or_default()
+                .push((c.stop_frame - c.start_frame) as f64 / dt);
         }
     }
-    by_video.into_iter().filter_map(|(v, mut r)| scale::median(&mut r).map(|m| (v, m))).collect()
+    by_video
+        .into_iter()
+        .filter_map(|(v, mut r)| scale::median(&mut r).map(|m| (v, m)))
+        .collect()
 }
 
 fn median_fps(fps: &BTreeMap<String, f64>) -> f64 {

@@ -76,10 +76,20 @@ impl CurationReport {
     pub fn human(&self) -> String {
         let mut out = format!(
             "{}: {} of {} clips kept, {} samples from {} frames (stride {})\n",
-            self.skill, self.clips_kept, self.clips_found, self.samples, self.frames_seen, self.stride
+            self.skill,
+            self.clips_kept,
+            self.clips_found,
+            self.samples,
+            self.frames_seen,
+            self.stride
         );
         for (reason, n) in &self.dropped {
-            out += &format!("  dropped {n:>6}  {}\n", serde_json::to_value(reason).map(|v| v.as_str().unwrap_or_default().to_string()).unwrap_or_default());
+            out += &format!(
+                "  dropped {n:>6}  {}\n",
+                serde_json::to_value(reason)
+                    .map(|v| v.as_str().unwrap_or_default().to_string())
+                    .unwrap_or_default()
+            );
         }
         for (video, est) in &self.scale_estimates {
             out += &format!(
@@ -90,7 +100,11 @@ impl CurationReport {
             );
         }
         for clip in self.clips.iter().filter(|c| c.skipped.is_some()) {
-            out += &format!("  skipped {}: {}\n", clip.narration_id, clip.skipped.as_deref().unwrap_or(""));
+            out += &format!(
+                "  skipped {}: {}\n",
+                clip.narration_id,
+                clip.skipped.as_deref().unwrap_or("")
+            );
         }
         out
     }

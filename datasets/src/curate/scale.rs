@@ -33,10 +33,16 @@ pub struct ScaleEstimate {
 /// The scene depths (SfM units) around the camera-frame point `p` (metres) in one frame, each
 /// divided by `p`'s metric depth: candidate "SfM units per metre" values.
 pub fn window_ratios(fields: &EpicFields, frame: u64, p: &Point3<f64>, window_px: f64) -> Vec<f64> {
-    let Some(pixel) = fields.camera.project(p) else { return Vec::new() };
-    let Some(seen) = fields.points_seen_from(frame) else { return Vec::new() };
+    let Some(pixel) = fields.camera.project(p) else {
+        return Vec::new();
+    };
+    let Some(seen) = fields.points_seen_from(frame) else {
+        return Vec::new();
+    };
     seen.iter()
-        .filter(|s| (s.pixel.x - pixel.x).abs() <= window_px && (s.pixel.y - pixel.y).abs() <= window_px)
+        .filter(|s| {
+            (s.pixel.x - pixel.x).abs() <= window_px && (s.pixel.y - pixel.y).abs() <= window_px
+        })
         .map(|s| s.depth / p.z)
         .filter(|r| r.is_finite() && *r > 0.0)
         .collect()
@@ -82,7 +88,11 @@ pub(crate) fn median(values: &mut [f64]) -> Option<f64> {
     }
     values.sort_by(f64::total_cmp);
     let n = values.len();
-    Some(if n % 2 == 1 { values[n / 2] } else { 0.5 * (values[n / 2 - 1] + values[n / 2]) })
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    })
 }
 
 #[cfg(test)]
@@ -92,7 +102,9 @@ mod tests {
     #[test]
     fn the_nearest_cluster_wins_over_background_behind() {
         // A surface at ratio 2.0 (with 1 % noise) and a background spread from 2.3 to 4.
-        let mut ratios: Vec<f64> = (0..30).map(|i| 2.0 * (1.0 + 0.01 * ((i % 7) as f64 - 3.0) / 3.0)).collect();
+        let mut ratios: Vec<f64> = (0..30)
+            .map(|i| 2.0 * (1.0 + 0.01 * ((i % 7) as f64 - 3.0) / 3.0))
+            .collect();
         ratios.extend((0..40).map(|i| 2.3 + 1.7 * i as f64 / 40.0));
         let est = nearest_cluster_ratio(&ratios, 0.03).unwrap();
         assert!((est.scale / 2.0 - 1.0).abs() < 0.01, "{est:?}");

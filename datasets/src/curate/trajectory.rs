@@ -37,8 +37,10 @@ impl Trajectory {
         for (i, f) in frames.iter().enumerate() {
             let lo = i.saturating_sub(radius);
             let hi = (i + radius + 1).min(frames.len());
-            let neighbours: Vec<&Observation> =
-                (lo..hi).filter(|&j| j != i).map(|j| &self.observations[&frames[j]]).collect();
+            let neighbours: Vec<&Observation> = (lo..hi)
+                .filter(|&j| j != i)
+                .map(|j| &self.observations[&frames[j]])
+                .collect();
             if neighbours.len() < 2 {
                 continue;
             }
@@ -54,7 +56,10 @@ impl Trajectory {
                 + (me.translation.y - centre[1]).powi(2)
                 + (me.translation.z - centre[2]).powi(2))
             .sqrt();
-            let mut angles: Vec<f64> = neighbours.iter().map(|n| n.in_world.rotation.angle_to(&me.rotation)).collect();
+            let mut angles: Vec<f64> = neighbours
+                .iter()
+                .map(|n| n.in_world.rotation.angle_to(&me.rotation))
+                .collect();
             let dr = median(&mut angles).unwrap_or(0.0);
             if dp > max_m || dr > max_rad {
                 outliers.push(*f);
@@ -83,12 +88,21 @@ impl Trajectory {
 
     /// The future poses of the observation at `frame`, `stride` frames apart, expressed in the
     /// camera of `frame`; stops at the first step that cannot be bridged.
-    pub fn future_in_current_camera(&self, frame: u64, stride: u64, steps: usize, max_gap: u64) -> Vec<Pose> {
+    pub fn future_in_current_camera(
+        &self,
+        frame: u64,
+        stride: u64,
+        steps: usize,
+        max_gap: u64,
+    ) -> Vec<Pose> {
         let Some(current) = self.observations.get(&frame) else {
             return Vec::new();
         };
         (1..=steps as u64)
-            .map_while(|k| self.world_at(frame + k * stride, max_gap).map(|w| current.t_cw * w))
+            .map_while(|k| {
+                self.world_at(frame + k * stride, max_gap)
+                    .map(|w| current.t_cw * w)
+            })
             .collect()
     }
 }
@@ -105,18 +119,31 @@ mod tests {
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn obs(frame: u64, x: f64) -> Observation {
-        let pose = Isometry3::from_parts(Translation3::new(x, 0.0, 0.5), UnitQuaternion::identity());
-        Observation { frame, in_camera: pose, in_world: pose, t_cw: Pose::identity() }
+        let pose =
+            Isometry3::from_parts(Translation3::new(x, 0.0, 0.5), UnitQuaternion::identity());
+        Observation {
+            frame,
+            in_camera: pose,
+            in_world: pose,
+            t_cw: Pose::identity(),
+        }
     }
 
     fn line(frames: impl Iterator<Item = u64>) -> Trajectory {
-        Trajectory { observations: frames.map(|f| (f, obs(f, 0.01 * f as f64))).collect() }
+        Trajectory {
+            observations: frames.map(|f| (f, obs(f, 0.01 * f as f64))).collect(),
+        }
     }
 
     #[test]
     fn a_spike_is_dropped_and_its_neighbours_kept() {
         let mut t = line(1..=20);
-        t.observations.get_mut(&10).unwrap().in_world.translation.vector += Vector3::new(0.0, 0.3, 0.0);
+        t.observations
+            .get_mut(&10)
+            .unwrap()
+            .in_world
+            .translation
+            .vector += Vector3::new(0.0, 0.3, 0.0);
         assert_eq!(t.drop_jumps(3, 0.08, 0.8), 1);
         assert!(!t.observations.contains_key(&10) && t.observations.contains_key(&11));
     }

@@ -70,13 +70,18 @@ impl Manifest {
     pub fn read(dir: &Path) -> Result<Self, DatasetError> {
         let path = dir.join(MANIFEST_FILE);
         let bytes = std::fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
-        let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| DatasetError::Field {
-            path: path.clone(),
-            field: format!("line {} column {}", e.line(), e.column()),
-            message: e.to_string(),
-        })?;
+        let manifest: Manifest =
+            serde_json::from_slice(&bytes).map_err(|e| DatasetError::Field {
+                path: path.clone(),
+                field: format!("line {} column {}", e.line(), e.column()),
+                message: e.to_string(),
+            })?;
         if manifest.format_version != FORMAT_VERSION {
-            return Err(DatasetError::Version { path, found: manifest.format_version, expected: FORMAT_VERSION });
+            return Err(DatasetError::Version {
+                path,
+                found: manifest.format_version,
+                expected: FORMAT_VERSION,
+            });
         }
         Ok(manifest)
     }

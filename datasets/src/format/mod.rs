@@ -39,9 +39,17 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     #[error("{}: field '{field}': {message}", path.display())]
-    Field { path: PathBuf, field: String, message: String },
+    Field {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
     #[error("{}: dataset format version {found}, this build reads version {expected}", path.display())]
-    Version { path: PathBuf, found: u32, expected: u32 },
+    Version {
+        path: PathBuf,
+        found: u32,
+        expected: u32,
+    },
     #[error("{}: already exists (pass --force to replace it)", path.display())]
     Exists { path: PathBuf },
     #[error("{}: checksum mismatch (the file changed after curation)", path.display())]
@@ -56,11 +64,17 @@ pub enum DatasetError {
 
 impl DatasetError {
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        DatasetError::Io { path: path.to_path_buf(), source }
+        DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     }
 
     fn parquet(path: &Path, e: impl ToString) -> Self {
-        DatasetError::Parquet { path: path.to_path_buf(), message: e.to_string() }
+        DatasetError::Parquet {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
     }
 }
 

@@ -5,9 +5,9 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+use arrow_array::RecordBatch;
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, UInt32Type, UInt64Type};
-use arrow_array::RecordBatch;
 use image::RgbImage;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::file::metadata::ParquetMetaData;
@@ -40,14 +40,15 @@ impl DatasetReader {
             return Err(DatasetError::Field {
                 path: root.to_path_buf(),
                 field: MANIFEST_FILE.into(),
-                message: "not a curated dataset (no manifest.json); make one with `zm-data curate`".into(),
+                message: "not a curated dataset (no manifest.json); make one with `zm-data curate`"
+                    .into(),
             });
         }
         let manifest = Manifest::read(root)?;
         let path = root.join(SAMPLES_FILE);
         let file = File::open(&path).map_err(|e| DatasetError::io(&path, e))?;
-        let builder =
-            ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| DatasetError::parquet(&path, e))?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+            .map_err(|e| DatasetError::parquet(&path, e))?;
         let expected = sample_schema(manifest.chunk);
         if builder.schema().fields() != expected.fields() {
             return Err(DatasetError::Field {
@@ -67,10 +68,19 @@ impl DatasetReader {
             return Err(DatasetError::Field {
                 path,
                 field: "rows".into(),
-                message: format!("{total} rows, but the manifest says {} samples", manifest.samples),
+                message: format!(
+                    "{total} rows, but the manifest says {} samples",
+                    manifest.samples
+                ),
             });
         }
-        Ok(Self { root: root.to_path_buf(), manifest, metadata, group_starts, cache: Mutex::new(None) })
+        Ok(Self {
+            root: root.to_path_buf(),
+            manifest,
+            metadata,
+            group_starts,
+            cache: Mutex::new(None),
+        })
     }
 
     pub fn root(&self) -> &Path {
@@ -94,14 +104,22 @@ impl DatasetReader {
         use rayon::prelude::*;
         self.manifest.files.par_iter().try_for_each(|(rel, sum)| {
             let path = self.root.join(rel);
-            if &sha256_file(&path)? == sum { Ok(()) } else { Err(DatasetError::Checksum { path }) }
+            if &sha256_file(&path)? == sum {
+                Ok(())
+            } else {
+                Err(DatasetError::Checksum { path })
+            }
         })
     }
 
     /// The sample at `index`, reading its row group from disk unless it is the cached one.
     pub fn get(&self, index: u64) -> Result<Sample, DatasetError> {
         if index >= self.len() {
-            return Err(DatasetError::OutOfRange { path: self.root.clone(), index, len: self.len() });
+            return Err(DatasetError::OutOfRange {
+                path: self.root.clone(),
+                index,
+                len: self.len(),
+            });
         }
         let group = self.group_starts.partition_point(|&s| s <= index) - 1;
         let rows = self.row_group(group)?;
@@ -116,13 +134,19 @@ impl DatasetReader {
                 field: format!("clip (row {index})"),
                 message: format!("clip {} is not in the manifest", row.clip),
             })?;
-        Ok(Sample { image_path: self.root.join(&row.image), goal_path: self.root.join(goal), row })
+        Ok(Sample {
+            image_path: self.root.join(&row.image),
+            goal_path: self.root.join(goal),
+            row,
+        })
     }
 
     /// Every sample of every row group, in order, one group in memory at a time.
     pub fn iter(&self) -> impl Iterator<Item = Result<SampleRow, DatasetError>> + '_ {
         (0..self.group_starts.len()).flat_map(move |g| match self.row_group(g) {
-            Ok(rows) => (0..rows.len()).map(|i| Ok(rows[i].clone())).collect::<Vec<_>>(),
+            Ok(rows) => (0..rows.len())
+                .map(|i| Ok(rows[i].clone()))
+                .collect::<Vec<_>>(),
             Err(e) => vec![Err(e)],
         })
     }
@@ -143,8 +167,11 @@ impl DatasetReader {
         let path = self.root.join(SAMPLES_FILE);
         let file = File::open(&path).map_err(|e| DatasetError::io(&path, e))?;
         let options = parquet::arrow::arrow_reader::ArrowReaderOptions::new();
-        let meta = parquet::arrow::arrow_reader::ArrowReaderMetadata::try_new(self.metadata.clone(), options)
-            .map_err(|e| DatasetError::parquet(&path, e))?;
+        let meta = parquet::arrow::arrow_reader::ArrowReaderMetadata::try_new(
+            self.metadata.clone(),
+            options,
+        )
+        .map_err(|e| DatasetError::parquet(&path, e))?;
         let reader = ParquetRecordBatchReaderBuilder::new_with_metadata(file, meta)
             .with_row_groups(vec![group])
             .build()
@@ -152,7 +179,8 @@ impl DatasetReader {
         let mut rows = Vec::new();
         for batch in reader {
             let batch = batch.map_err(|e| DatasetError::parquet(&path, e))?;
-            decode_batch(&batch, self.manifest.chunk, &mut rows).map_err(|m| DatasetError::parquet(&path, m))?;
+            decode_batch(&batch, self.manifest.chunk, &mut rows)
+                .map_err(|m| DatasetError::parquet(&path, m))?;
         }
         Ok(rows)
     }
@@ -161,21 +189,49 @@ impl DatasetReader {
     pub fn load_image(path: &Path) -> Result<RgbImage, DatasetError> {
         image::open(path)
             .map(|i| i.to_rgb8())
-            .map_err(|e| DatasetError::Image { path: path.to_path_buf(), message: e.to_string() })
+            .map_err(|e| DatasetError::Image {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })
     }
 }
 
 fn decode_batch(batch: &RecordBatch, chunk: usize, out: &mut Vec<SampleRow>) -> Result<(), String> {
-    let col = |name: &str| batch.column_by_name(name).ok_or_else(|| format!("missing column '{name}'"));
-    let clip = col("clip")?.as_primitive_opt::<UInt32Type>().ok_or("column 'clip' is not u32")?;
-    let frame = col("frame")?.as_primitive_opt::<UInt64Type>().ok_or("column 'frame' is not u64")?;
-    let state = col("state")?.as_fixed_size_list_opt().ok_or("column 'state' is not a list")?;
-    let action = col("action")?.as_fixed_size_list_opt().ok_or("column 'action' is not a list")?;
-    let is_pad = col("action_is_pad")?.as_fixed_size_list_opt().ok_or("column 'action_is_pad' is not a list")?;
-    let image = col("image")?.as_string_opt::<i32>().ok_or("column 'image' is not a string")?;
-    let state_values = state.values().as_primitive_opt::<Float32Type>().ok_or("state values are not f32")?;
-    let action_values = action.values().as_primitive_opt::<Float32Type>().ok_or("action values are not f32")?;
-    let pad_values = is_pad.values().as_boolean_opt().ok_or("action_is_pad values are not bool")?;
+    let col = |name: &str| {
+        batch
+            .column_by_name(name)
+            .ok_or_else(|| format!("missing column '{name}'"))
+    };
+    let clip = col("clip")?
+        .as_primitive_opt::<UInt32Type>()
+        .ok_or("column 'clip' is not u32")?;
+    let frame = col("frame")?
+        .as_primitive_opt::<UInt64Type>()
+        .ok_or("column 'frame' is not u64")?;
+    let state = col("state")?
+        .as_fixed_size_list_opt()
+        .ok_or("column 'state' is not a list")?;
+    let action = col("action")?
+        .as_fixed_size_list_opt()
+        .ok_or("column 'action' is not a list")?;
+    let is_pad = col("action_is_pad")?
+        .as_fixed_size_list_opt()
+        .ok_or("column 'action_is_pad' is not a list")?;
+    let image = col("image")?
+        .as_string_opt::<i32>()
+        .ok_or("column 'image' is not a string")?;
+    let state_values = state
+        .values()
+        .as_primitive_opt::<Float32Type>()
+        .ok_or("state values are not f32")?;
+    let action_values = action
+        .values()
+        .as_primitive_opt::<Float32Type>()
+        .ok_or("action values are not f32")?;
+    let pad_values = is_pad
+        .values()
+        .as_boolean_opt()
+        .ok_or("action_is_pad values are not bool")?;
     let width = chunk * 6;
     for i in 0..batch.num_rows() {
         let mut s = [0f32; 6];
@@ -185,7 +241,9 @@ fn decode_batch(batch: &RecordBatch, chunk: usize, out: &mut Vec<SampleRow>) -> 
             frame: frame.value(i),
             state: s,
             action: action_values.values()[i * width..(i + 1) * width].to_vec(),
-            action_is_pad: (i * chunk..(i + 1) * chunk).map(|j| pad_values.value(j)).collect(),
+            action_is_pad: (i * chunk..(i + 1) * chunk)
+                .map(|j| pad_values.value(j))
+                .collect(),
             image: image.value(i).to_string(),
         });
     }

@@ -61,8 +61,16 @@ impl StatsAccumulator {
             count: self.count,
             mean: self.mean.clone(),
             std: self.m2.iter().map(|m| (m / n).sqrt()).collect(),
-            min: if empty { vec![0.0; self.dim()] } else { self.min.clone() },
-            max: if empty { vec![0.0; self.dim()] } else { self.max.clone() },
+            min: if empty {
+                vec![0.0; self.dim()]
+            } else {
+                self.min.clone()
+            },
+            max: if empty {
+                vec![0.0; self.dim()]
+            } else {
+                self.max.clone()
+            },
         }
     }
 }

@@ -65,13 +65,25 @@ pub struct DatasetWriter {
 
 impl DatasetWriter {
     /// Starts a dataset that will appear at `final_dir` when [`Self::finish`] succeeds.
-    pub fn create(final_dir: &Path, spec: DatasetSpec, overwrite: bool) -> Result<Self, DatasetError> {
+    pub fn create(
+        final_dir: &Path,
+        spec: DatasetSpec,
+        overwrite: bool,
+    ) -> Result<Self, DatasetError> {
         if final_dir.exists() && !overwrite {
-            return Err(DatasetError::Exists { path: final_dir.to_path_buf() });
+            return Err(DatasetError::Exists {
+                path: final_dir.to_path_buf(),
+            });
         }
-        let parent = final_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let parent = final_dir
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
-        let name = final_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = final_dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
         if staging.exists() {
             std::fs::remove_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
@@ -115,7 +127,12 @@ impl DatasetWriter {
     }
 
     /// Saves an image as JPEG at `relative` (resized to the dataset size if needed).
-    pub fn write_image(root: &Path, relative: &str, image: &RgbImage, size: (u32, u32)) -> Result<(), DatasetError> {
+    pub fn write_image(
+        root: &Path,
+        relative: &str,
+        image: &RgbImage,
+        size: (u32, u32),
+    ) -> Result<(), DatasetError> {
         let path = root.join(relative);
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))?;
@@ -124,18 +141,30 @@ impl DatasetWriter {
         let image = if image.dimensions() == size {
             image
         } else {
-            resized = image::imageops::resize(image, size.0, size.1, image::imageops::FilterType::Triangle);
+            resized = image::imageops::resize(
+                image,
+                size.0,
+                size.1,
+                image::imageops::FilterType::Triangle,
+            );
             &resized
         };
         let file = File::create(&path).map_err(|e| DatasetError::io(&path, e))?;
         let mut out = std::io::BufWriter::new(file);
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 92)
             .encode_image(image)
-            .map_err(|e| DatasetError::Image { path: path.clone(), message: e.to_string() })
+            .map_err(|e| DatasetError::Image {
+                path: path.clone(),
+                message: e.to_string(),
+            })
     }
 
     /// Adds one finished clip and its samples.
-    pub fn add_clip(&mut self, mut clip: ClipInfo, rows: Vec<SampleRow>) -> Result<(), DatasetError> {
+    pub fn add_clip(
+        &mut self,
+        mut clip: ClipInfo,
+        rows: Vec<SampleRow>,
+    ) -> Result<(), DatasetError> {
         clip.clip_index = self.clips.len() as u32;
         clip.samples = rows.len() as u64;
         for mut row in rows {
@@ -169,7 +198,9 @@ impl DatasetWriter {
         let rows = std::mem::take(&mut self.pending);
         let batch = to_batch(&self.schema, self.spec.chunk, &rows)
             .map_err(|e| DatasetError::parquet(&self.staging.join(SAMPLES_FILE), e))?;
-        self.parquet.write(&batch).map_err(|e| DatasetError::parquet(&self.staging.join(SAMPLES_FILE), e))
+        self.parquet
+            .write(&batch)
+            .map_err(|e| DatasetError::parquet(&self.staging.join(SAMPLES_FILE), e))
     }
 
     /// Closes the parquet file, checksums every file, writes the manifest and renames the
@@ -177,7 +208,9 @@ impl DatasetWriter {
     pub fn finish(mut self) -> Result<Manifest, DatasetError> {
         self.flush()?;
         let samples_path = self.staging.join(SAMPLES_FILE);
-        self.parquet.close().map_err(|e| DatasetError::parquet(&samples_path, e))?;
+        self.parquet
+            .close()
+            .map_err(|e| DatasetError::parquet(&samples_path, e))?;
         let manifest = Manifest {
             format_version: FORMAT_VERSION,
             skill: self.spec.skill,
@@ -189,7 +222,10 @@ impl DatasetWriter {
             image_height: self.spec.image_size.1,
             samples: self.samples,
             clips: self.clips,
-            stats: DatasetStats { state: self.state_stats.finish(), action: self.action_stats.finish() },
+            stats: DatasetStats {
+                state: self.state_stats.finish(),
+                action: self.action_stats.finish(),
+            },
             files: checksums(&self.staging)?,
             provenance: self.spec.provenance.clone(),
         };
@@ -210,7 +246,9 @@ impl DatasetWriter {
 fn replace_dir(staging: &Path, target: &Path, overwrite: bool) -> Result<(), DatasetError> {
     if target.exists() {
         if !overwrite {
-            return Err(DatasetError::Exists { path: target.to_path_buf() });
+            return Err(DatasetError::Exists {
+                path: target.to_path_buf(),
+            });
         }
         let aside = staging.with_extension("old");
         std::fs::rename(target, &aside).map_err(|e| DatasetError::io(target, e))?;
@@ -226,8 +264,10 @@ fn checksums(root: &Path) -> Result<BTreeMap<String, String>, DatasetError> {
     use rayon::prelude::*;
     let mut files = Vec::new();
     collect_files(root, root, &mut files)?;
-    let sums: Result<Vec<_>, _> =
-        files.par_iter().map(|rel| sha256_file(&root.join(rel)).map(|s| (rel.clone(), s))).collect();
+    let sums: Result<Vec<_>, _> = files
+        .par_iter()
+        .map(|rel| sha256_file(&root.join(rel)).map(|s| (rel.clone(), s)))
+        .collect();
     Ok(sums?.into_iter().collect())
 }
 
@@ -260,7 +300,11 @@ pub(super) fn sample_schema(chunk: usize) -> Schema {
     ])
 }
 
-fn to_batch(schema: &Arc<Schema>, chunk: usize, rows: &[SampleRow]) -> Result<RecordBatch, arrow_schema::ArrowError> {
+fn to_batch(
+    schema: &Arc<Schema>,
+    chunk: usize,
+    rows: &[SampleRow],
+) -> Result<RecordBatch, arrow_schema::ArrowError> {
     let mut state = FixedSizeListBuilder::new(Float32Builder::new(), 6);
     let mut action = FixedSizeListBuilder::new(Float32Builder::new(), (chunk * 6) as i32);
     let mut is_pad = FixedSizeListBuilder::new(BooleanBuilder::new(), chunk as i32);
@@ -280,7 +324,9 @@ fn to_batch(schema: &Arc<Schema>, chunk: usize, rows: &[SampleRow]) -> Result<Re
         Arc::new(state.finish()),
         Arc::new(action.finish()),
         Arc::new(is_pad.finish()),
-        Arc::new(StringArray::from_iter_values(rows.iter().map(|r| r.image.as_str()))),
+        Arc::new(StringArray::from_iter_values(
+            rows.iter().map(|r| r.image.as_str()),
+        )),
     ];
     RecordBatch::try_new(schema.clone(), columns)
 }

@@ -65,7 +65,9 @@ impl fmt::Display for Skill {
 }
 
 #[derive(Debug, thiserror::Error)]
-#[error("unknown skill '{0}' (expected one of: hinge_opening, hinge_closing, slide_opening, slide_closing, pouring, picking, placing, cutting, stirring)")]
+#[error(
+    "unknown skill '{0}' (expected one of: hinge_opening, hinge_closing, slide_opening, slide_closing, pouring, picking, placing, cutting, stirring)"
+)]
 pub struct UnknownSkill(pub String);
 
 impl FromStr for Skill {
@@ -93,7 +95,9 @@ impl SkillRule {
     /// list of alternatives (the class key and the narration's own word).
     pub fn matches(&self, verbs: &[&str], nouns: &[&str]) -> bool {
         let any_in = |wanted: &[String], given: &[&str]| {
-            given.iter().any(|g| wanted.iter().any(|w| w.eq_ignore_ascii_case(g.trim())))
+            given
+                .iter()
+                .any(|g| wanted.iter().any(|w| w.eq_ignore_ascii_case(g.trim())))
         };
         any_in(&self.verbs, verbs) && (self.nouns.is_empty() || any_in(&self.nouns, nouns))
     }
@@ -115,7 +119,10 @@ impl Taxonomy {
 
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ReadError> {
         toml::from_str(text).map_err(|e| {
-            let field = e.span().map(|s| format!("bytes {}..{}", s.start, s.end)).unwrap_or_default();
+            let field = e
+                .span()
+                .map(|s| format!("bytes {}..{}", s.start, s.end))
+                .unwrap_or_default();
             ReadError::field(path, field, e.message())
         })
     }
@@ -127,7 +134,10 @@ impl Taxonomy {
 
     /// The skill a narration belongs to, if any (first match in skill order).
     pub fn classify(&self, verbs: &[&str], nouns: &[&str]) -> Option<Skill> {
-        self.skills.iter().find(|(_, rule)| rule.matches(verbs, nouns)).map(|(s, _)| *s)
+        self.skills
+            .iter()
+            .find(|(_, rule)| rule.matches(verbs, nouns))
+            .map(|(s, _)| *s)
     }
 
     pub fn rule(&self, skill: Skill) -> Option<&SkillRule> {
@@ -150,10 +160,22 @@ mod tests {
     #[test]
     fn slide_is_drawer_and_hinge_is_cupboard() {
         let t = Taxonomy::default_mapping();
-        assert_eq!(t.classify(&["open"], &["drawer"]), Some(Skill::SlideOpening));
-        assert_eq!(t.classify(&["close"], &["drawer"]), Some(Skill::SlideClosing));
-        assert_eq!(t.classify(&["open"], &["cupboard"]), Some(Skill::HingeOpening));
-        assert_eq!(t.classify(&["close"], &["fridge"]), Some(Skill::HingeClosing));
+        assert_eq!(
+            t.classify(&["open"], &["drawer"]),
+            Some(Skill::SlideOpening)
+        );
+        assert_eq!(
+            t.classify(&["close"], &["drawer"]),
+            Some(Skill::SlideClosing)
+        );
+        assert_eq!(
+            t.classify(&["open"], &["cupboard"]),
+            Some(Skill::HingeOpening)
+        );
+        assert_eq!(
+            t.classify(&["close"], &["fridge"]),
+            Some(Skill::HingeClosing)
+        );
         assert_eq!(t.classify(&["pour"], &["water"]), Some(Skill::Pouring));
         assert_eq!(t.classify(&["wash"], &["plate"]), None);
     }
@@ -163,13 +185,17 @@ mod tests {
         for s in Skill::ALL {
             assert_eq!(s.name().parse::<Skill>().unwrap(), s);
         }
-        assert_eq!("slide-opening".parse::<Skill>().unwrap(), Skill::SlideOpening);
+        assert_eq!(
+            "slide-opening".parse::<Skill>().unwrap(),
+            Skill::SlideOpening
+        );
         assert!("juggling".parse::<Skill>().is_err());
     }
 
     #[test]
     fn bad_toml_names_the_file() {
-        let err = Taxonomy::from_toml("[skills.flying]\nverbs = []", Path::new("my.toml")).unwrap_err();
+        let err =
+            Taxonomy::from_toml("[skills.flying]\nverbs = []", Path::new("my.toml")).unwrap_err();
         assert!(err.to_string().starts_with("my.toml"), "{err}");
     }
 }
