@@ -647,7 +647,10 @@ mod timing {
         );
         let t_cw = Pose::from_parts(nalgebra::Translation3::from(eye.coords), look).inverse();
         let settings = RenderSettings::default();
-        let n = std::env::var("ZM_TIMING_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(200);
+        let n = std::env::var("ZM_TIMING_FRAMES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(200);
         let mut times = [0.0f64; 3];
         let mut covered = 0usize;
         for _ in 0..n {
