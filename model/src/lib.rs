@@ -1,1 +1,10 @@
-//! zm-model
+//! zm-model: the networks of ZeroMimic (ACT and Diffusion Policy on a ResNet-18 trunk), the
+//! LeRobot checkpoint importers, the project's own checkpoint format, and the fill formula the
+//! parity tests share with the PyTorch peer.
+
+pub mod act;
+pub mod checkpoint;
+pub mod diffusion;
+pub mod lerobot;
+pub mod parity;
+pub mod resnet;
