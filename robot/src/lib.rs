@@ -1,1 +1,27 @@
-//! zm-robot
+//! zm-robot: how a trained ZeroMimic skill reaches an arm.
+//!
+//! - [`kinematics`]: arms as data (modified DH or PoE JSON files), FK, Jacobian, DLS IK.
+//! - [`frames`]: the camera calibration (`T_bc`, intrinsics) and wrist↔TCP retargeting.
+//! - [`safety`]: workspace, per-step, joint and velocity limits; refusals, never clipping.
+//! - [`robot`]: the [`robot::Robot`] trait and its observations.
+//! - [`sim`]: [`sim::SimRobot`] in a randomized articulated kitchen.
+//! - [`grasp`]: affordances, grasp sources (GraspGroup import, antipodal sampler), selection,
+//!   the straight collision-checked approach.
+//! - [`policy`]: the [`policy::ChunkPolicy`] interface and the zero / scripted policies.
+//! - [`executor`]: the grasp phase and the post-grasp loop.
+//! - [`log`]: the MCAP episode log (Foxglove JSON schemas).
+//! - [`bridge`]: [`bridge::BridgeRobot`] over a line-delimited JSON TCP protocol.
+//! - [`eval`]: seeded simulated trials, Wilson interval, failures by stage.
+
+pub mod bridge;
+pub mod eval;
+pub mod executor;
+pub mod frames;
+pub mod grasp;
+pub mod gripper;
+pub mod kinematics;
+pub mod log;
+pub mod policy;
+pub mod robot;
+pub mod safety;
+pub mod sim;

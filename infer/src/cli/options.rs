@@ -1,0 +1,48 @@
+//! Loading options shared by the commands that run a policy.
+
+use clap::{Args, ValueEnum};
+use zm_datasets::action::ActionRepr;
+use zm_infer::{InferError, LoadOptions, ResizeRule};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Resize {
+    /// Refuse every other size than the trained one.
+    Exact,
+    /// Resize when the aspect ratio is within 2 % of the trained one.
+    Aspect,
+    /// Resize any size.
+    Stretch,
+}
+
+#[derive(Debug, Args)]
+pub struct PolicyArgs {
+    /// DP: seed of the prior sample.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Images of another size than the trained one.
+    #[arg(long, value_enum, default_value = "aspect")]
+    pub resize: Resize,
+    /// Accept grayscale (R = G = B) images.
+    #[arg(long)]
+    pub allow_gray: bool,
+    /// Action representation: a LeRobot checkpoint's (default relT+relO), or the one a project
+    /// checkpoint must have.
+    #[arg(long, value_parser = super::predict::repr)]
+    pub repr: Option<ActionRepr>,
+}
+
+impl PolicyArgs {
+    pub fn load_options(&self) -> Result<LoadOptions, InferError> {
+        Ok(LoadOptions {
+            representation: self.repr,
+            resize: match self.resize {
+                Resize::Exact => ResizeRule::Exact,
+                Resize::Aspect => ResizeRule::default(),
+                Resize::Stretch => ResizeRule::Stretch,
+            },
+            allow_gray: self.allow_gray,
+            seed: self.seed,
+            ..LoadOptions::default()
+        })
+    }
+}

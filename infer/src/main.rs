@@ -1,0 +1,7 @@
+//! `zm-infer`: run, time and visualize ZeroMimic policies.
+
+mod cli;
+
+fn main() -> std::process::ExitCode {
+    cli::run()
+}

@@ -1,0 +1,118 @@
+//! `zm-infer predict --inputs` end to end: the binary on LeRobot checkpoints rebuilt from the
+//! committed parity fixtures must reproduce the PyTorch peer's `action` (expected.json) within
+//! 1e-4, and a project checkpoint holding the same weights must give the same output.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use burn::tensor::Device;
+use zm_datasets::action::ActionRepr;
+use zm_infer::Network;
+use zm_infer::checkpoint::load_network;
+use zm_model::checkpoint::{
+    CheckpointMeta, FORMAT_VERSION, ImageSize, Normalization, PolicyConfig, save_act,
+    save_diffusion,
+};
+use zm_model::lerobot::read_safetensors;
+use zm_model::parity::max_abs_diff;
+
+const TOLERANCE: f32 = 1e-4;
+
+fn run_predict(checkpoint: &Path, inputs: &Path, output: &Path) -> (Vec<usize>, Vec<f32>) {
+    let status = Command::new(env!("CARGO_BIN_EXE_zm-infer"))
+        .args(["predict", "--checkpoint"])
+        .arg(checkpoint)
+        .arg("--inputs")
+        .arg(inputs)
+        .arg("--output")
+        .arg(output)
+        .status()
+        .expect("run zm-infer");
+    assert!(status.success(), "zm-infer predict failed: {status}");
+    let out = read_safetensors(output).expect("output file");
+    let action = &out["action"];
+    (action.shape.clone(), action.values.clone())
+}
+
+/// The same weights saved in the project's own format.
+fn save_as_project(lerobot_dir: &Path, out: &Path) {
+    let device = Device::flex();
+    let loaded = load_network(lerobot_dir, &device).expect("import");
+    let [height, width] = loaded.image_hw;
+    let meta = |policy| CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        policy,
+        action_representation: ActionRepr::default(),
+        normalization: Normalization::default(),
+        image_size: ImageSize { height, width },
+        metadata: Default::default(),
+    };
+    match &loaded.network {
+        Network::Act(m) => save_act(out, &meta(PolicyConfig::Act(m.config().clone())), m),
+        Network::Diffusion(m) => {
+            save_diffusion(out, &meta(PolicyConfig::Diffusion(m.config().clone())), m)
+        }
+    }
+    .expect("save project checkpoint");
+}
+
+fn check_fixture(name: &str, dp_horizon: Option<usize>) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let lerobot = tmp.path().join("lerobot");
+    common::lerobot_checkpoint(name, &lerobot);
+    let expected = common::expected(name);
+    let inputs = tmp.path().join("in.safetensors");
+    common::write_formula_inputs(&expected, dp_horizon, &inputs);
+
+    let (shape, got) = run_predict(&lerobot, &inputs, &tmp.path().join("out.safetensors"));
+    let want = &expected.outputs["action"];
+    assert_eq!(shape, want.shape, "{name}: action shape");
+    let diff = max_abs_diff(&got, &want.values);
+    eprintln!("{name}: CLI on the LeRobot checkpoint, max-abs diff {diff:.3e}");
+    assert!(diff <= TOLERANCE, "{name}: {diff:e} > {TOLERANCE:e}");
+
+    let project = tmp.path().join("project");
+    save_as_project(&lerobot, &project);
+    let (shape2, got2) = run_predict(&project, &inputs, &tmp.path().join("out2.safetensors"));
+    assert_eq!(shape2, shape);
+    let diff2 = max_abs_diff(&got2, &want.values);
+    eprintln!("{name}: CLI on the project checkpoint, max-abs diff {diff2:.3e}");
+    assert!(diff2 <= TOLERANCE, "{name}: {diff2:e} > {TOLERANCE:e}");
+}
+
+#[test]
+fn act_small_cli_matches_the_peer() {
+    check_fixture("act_small", None);
+}
+
+#[test]
+fn diffusion_small_cli_matches_the_peer() {
+    check_fixture("diffusion_small", Some(16));
+}
+
+#[test]
+fn missing_input_is_a_clear_error() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let lerobot = tmp.path().join("lerobot");
+    common::lerobot_checkpoint("act_small", &lerobot);
+    let inputs = tmp.path().join("in.safetensors");
+    zm_infer::batch_io::write_outputs(&inputs, &[("observation.state", vec![1, 6], vec![0.0; 6])])
+        .expect("inputs");
+    let out = Command::new(env!("CARGO_BIN_EXE_zm-infer"))
+        .args(["predict", "--checkpoint"])
+        .arg(&lerobot)
+        .arg("--inputs")
+        .arg(&inputs)
+        .arg("--output")
+        .arg(tmp.path().join("out.safetensors"))
+        .output()
+        .expect("run zm-infer");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("observation.images.current") && stderr.contains("missing"),
+        "{stderr}"
+    );
+}

@@ -1,0 +1,311 @@
+//! Simulated evaluation: seeded trials of one skill, the success rate with its 95 % Wilson
+//! interval, and failures by stage.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use nalgebra::Point3;
+use serde::Serialize;
+use zm_datasets::action::{ActionRepr, DEFAULT_CHUNK};
+use zm_datasets::synth::SynthSkill;
+
+use crate::executor::{EpisodeReport, ExecError, Executor, ExecutorConfig, Outcome, Stage};
+use crate::frames::Retargeting;
+use crate::grasp::{AntipodalParams, AntipodalSampler, HandleLabelAffordance, SelectionMode};
+use crate::kinematics::ArmModel;
+use crate::log::{EpisodeLog, LogError};
+use crate::policy::{ChunkPolicy, Decoded, ZeroMotionPolicy};
+use crate::safety::{SafetyGuard, SafetyLimits};
+use crate::sim::{SimConfig, SimError, SimRobot};
+
+/// Which policy drives the post-grasp phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyChoice {
+    Zero,
+    Scripted,
+}
+
+impl PolicyChoice {
+    pub fn name(&self) -> &'static str {
+        match self {
+            PolicyChoice::Zero => "zero",
+            PolicyChoice::Scripted => "scripted",
+        }
+    }
+}
+
+/// Settings of one simulated episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimEpisode {
+    pub skill: SynthSkill,
+    pub arm: ArmModel,
+    pub image_size: [u32; 2],
+    pub policy: PolicyChoice,
+    pub selection: SelectionMode,
+    pub max_queries: usize,
+}
+
+impl SimEpisode {
+    pub fn new(skill: SynthSkill, policy: PolicyChoice) -> Self {
+        Self {
+            skill,
+            arm: ArmModel::franka_panda(),
+            image_size: [456, 256],
+            policy,
+            selection: SelectionMode::paper(),
+            max_queries: 12,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("trial {trial}: cannot set up the simulation")]
+    Setup {
+        trial: usize,
+        #[source]
+        source: SimError,
+    },
+    #[error(transparent)]
+    Exec(#[from] ExecError),
+    #[error(transparent)]
+    Log(#[from] LogError),
+}
+
+/// Runs one episode on a new simulated trial drawn from `seed`.
+pub fn run_sim_episode(
+    episode: &SimEpisode,
+    seed: u64,
+    log: &mut EpisodeLog,
+) -> Result<(EpisodeReport, SimRobot), SimError> {
+    let config = SimConfig {
+        image_size: episode.image_size,
+        ..SimConfig::new(episode.skill, episode.arm.clone())
+    };
+    let mut sim = SimRobot::new(config, seed)?;
+    let calibration = sim.calibration();
+    let gripper = sim.config().gripper;
+    let guard = SafetyGuard::new(episode.arm.clone(), SafetyLimits::for_arm(&episode.arm));
+    let goal = sim.goal_image().clone();
+    let policy: Box<dyn ChunkPolicy> = match episode.policy {
+        PolicyChoice::Zero => Box::new(Decoded(ZeroMotionPolicy::default())),
+        PolicyChoice::Scripted => Box::new(Decoded(sim.scripted_policy(
+            sim.scripted_step(),
+            DEFAULT_CHUNK,
+            ActionRepr::default(),
+        ))),
+    };
+    let sampler = AntipodalSampler::new(
+        gripper,
+        AntipodalParams {
+            seed,
+            ..AntipodalParams::default()
+        },
+    );
+    let config = ExecutorConfig {
+        selection: episode.selection,
+        max_queries: episode.max_queries,
+        ..ExecutorConfig::default()
+    };
+    let task = episode.skill.name().to_string();
+    let executor = Executor::new(
+        &mut sim,
+        guard,
+        Retargeting::with_default_offset(calibration.t_bc),
+        gripper,
+        log,
+        config,
+    );
+    let report = executor
+        .run(&task, &HandleLabelAffordance, &sampler, policy.as_ref(), &goal)
+        .unwrap_or_else(|e| EpisodeReport {
+            outcome: Outcome::Failure {
+                stage: Stage::PostGrasp,
+                reason: format!("robot error: {e}"),
+            },
+            queries: 0,
+            steps: 0,
+            refusals: Vec::new(),
+            contact: None,
+            grasp: None,
+            candidates: 0,
+            progress: None,
+        });
+    Ok((report, sim))
+}
+
+/// A failure whose contact point missed the task's handle is the affordance's failure, whatever
+/// stage it surfaced in.
+fn attribute(report: &EpisodeReport, handle_at_start: &Point3<f64>) -> Outcome {
+    match &report.outcome {
+        Outcome::Failure { stage, reason } if *stage != Stage::Affordance => {
+            let missed = report
+                .contact
+                .is_some_and(|c| (c - handle_at_start).norm() > 0.06);
+            if missed {
+                Outcome::Failure {
+                    stage: Stage::Affordance,
+                    reason: format!("contact point off the task's handle (then: {reason})"),
+                }
+            } else {
+                report.outcome.clone()
+            }
+        }
+        other => other.clone(),
+    }
+}
+
+/// One trial's result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialResult {
+    pub trial: usize,
+    pub seed: u64,
+    #[serde(flatten)]
+    pub outcome: Outcome,
+    pub queries: usize,
+    pub steps: usize,
+    pub candidates: usize,
+    pub progress: Option<f64>,
+}
+
+/// The evaluation's summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    pub skill: String,
+    pub policy: String,
+    pub selection: String,
+    pub seed: u64,
+    pub trials: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    /// 95 % Wilson score interval of the success rate.
+    pub ci95: [f64; 2],
+    pub failures_by_stage: BTreeMap<String, usize>,
+    pub results: Vec<TrialResult>,
+}
+
+/// The Wilson score interval for `successes` of `n` at normal quantile `z`.
+pub fn wilson_interval(successes: usize, n: usize, z: f64) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let n = n as f64;
+    let p = successes as f64 / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The seed of trial `k` of an evaluation seeded `seed` (SplitMix64, so trials are independent).
+pub fn trial_seed(seed: u64, k: usize) -> u64 {
+    let mut z = seed
+        .wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Runs `trials` seeded trials; with `log_dir`, each writes `trial_K.mcap` there.
+pub fn evaluate(
+    episode: &SimEpisode,
+    trials: usize,
+    seed: u64,
+    log_dir: Option<&PathBuf>,
+) -> Result<EvalReport, EvalError> {
+    let mut results = Vec::with_capacity(trials);
+    for trial in 0..trials {
+        // A set-up that cannot place the robot is redrawn, as an experimenter would re-place it.
+        let mut attempt = 0;
+        let (report, sim, trial_seed_used, log) = loop {
+            let s = trial_seed(seed, trial * 7 + attempt);
+            let mut log = match log_dir {
+                Some(dir) => EpisodeLog::create(&dir.join(format!("trial_{trial}.mcap")))?,
+                None => EpisodeLog::disabled(),
+            };
+            match run_sim_episode(episode, s, &mut log) {
+                Ok((report, sim)) => break (report, sim, s, log),
+                Err(SimError::NoPlacement(_)) if attempt < 6 => attempt += 1,
+                Err(source) => return Err(EvalError::Setup { trial, source }),
+            }
+        };
+        let handle = sim_handle_at_start(&sim);
+        let outcome = attribute(&report, &handle);
+        let mut meta = BTreeMap::new();
+        meta.insert("task".into(), episode.skill.name().to_string());
+        meta.insert("checkpoint".into(), "none".into());
+        meta.insert("policy".into(), episode.policy.name().into());
+        meta.insert("outcome".into(), outcome.label());
+        meta.insert("seed".into(), trial_seed_used.to_string());
+        log.finish(meta)?;
+        results.push(TrialResult {
+            trial,
+            seed: trial_seed_used,
+            outcome,
+            queries: report.queries,
+            steps: report.steps,
+            candidates: report.candidates,
+            progress: report.progress,
+        });
+    }
+    Ok(summarize(episode, seed, results))
+}
+
+fn sim_handle_at_start(sim: &SimRobot) -> Point3<f64> {
+    let task = sim.task();
+    let handle = sim.part().handle_pose(task.q_start).translation.vector;
+    sim.placement().t_cw * Point3::from(handle)
+}
+
+fn summarize(episode: &SimEpisode, seed: u64, results: Vec<TrialResult>) -> EvalReport {
+    let trials = results.len();
+    let successes = results
+        .iter()
+        .filter(|r| r.outcome == Outcome::Success)
+        .count();
+    let mut failures_by_stage: BTreeMap<String, usize> =
+        Stage::ALL.iter().map(|s| (s.name().to_string(), 0)).collect();
+    for r in &results {
+        if let Outcome::Failure { stage, .. } = &r.outcome {
+            *failures_by_stage.entry(stage.name().to_string()).or_default() += 1;
+        }
+    }
+    EvalReport {
+        skill: episode.skill.name().to_string(),
+        policy: episode.policy.name().to_string(),
+        selection: episode.selection.name().to_string(),
+        seed,
+        trials,
+        successes,
+        success_rate: if trials == 0 {
+            0.0
+        } else {
+            successes as f64 / trials as f64
+        },
+        ci95: wilson_interval(successes, trials, 1.959_963_984_540_054),
+        failures_by_stage,
+        results,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_known_values() {
+        // 8 of 10: [0.4902, 0.9433] (Wilson, z = 1.96).
+        let [lo, hi] = wilson_interval(8, 10, 1.959_963_984_540_054);
+        assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
+        let [lo, hi] = wilson_interval(0, 20, 1.96);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.1611).abs() < 1e-3, "{hi}");
+    }
+
+    #[test]
+    fn trial_seeds_differ() {
+        let seeds: std::collections::BTreeSet<u64> = (0..100).map(|k| trial_seed(1, k)).collect();
+        assert_eq!(seeds.len(), 100);
+    }
+}

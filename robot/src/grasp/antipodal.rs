@@ -1,0 +1,385 @@
+//! A model-free antipodal grasp sampler on a single-view point cloud (after Dex-Net and GPD).
+//!
+//! For each sampled surface point with a normal:
+//! 1. the approach runs against the normal (into the surface);
+//! 2. the closing axis is taken across the object's local extent (the principal direction of
+//!    the neighbourhood, turned a quarter about the approach), and at a few rolls about it;
+//! 3. the TCP is pushed a few depths into the object; the points between the open fingers must
+//!    be enough, and their extent along the closing axis (plus clearance) must fit the jaw;
+//!    the grasp is centred on them;
+//! 4. **friction cone**: on each jaw, the contacts are the points at the object's extreme along
+//!    the closing axis. A contact whose normal lies within `atan(μ)` of the jaw's push direction
+//!    (reversed) holds (side score 1). A side whose contacts face the jaw but outside the cone
+//!    would slip: the grasp is refused. A side whose surface faces away from the camera is
+//!    unseen (single view): it is assumed antipodal at half score. At least one side must be
+//!    seen and inside its cone; and the jaws must close across the held segment (its principal
+//!    direction at most 60° from the fingers' breadth), not along it;
+//! 5. **collision**: no cloud point may lie inside either finger or the palm (parry
+//!    point-in-cuboid tests on the boxes of [`GripperGeometry`]).
+//!
+//! The score is the mean side score × how well the region is filled × a preference for narrow
+//! openings × how squarely the jaws cross the segment; near-duplicates are suppressed.
+
+use nalgebra::{Matrix3, Point3, Rotation3, Unit, UnitQuaternion, Vector3};
+use parry3d_f64::query::PointQuery;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use zm_datasets::pose::Pose;
+
+use super::cloud::SceneCloud;
+use super::{GraspCandidate, GraspOrigin, GraspSource, GraspSourceError};
+use crate::gripper::GripperGeometry;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AntipodalParams {
+    /// Coulomb friction coefficient μ; the cone's half-angle is atan(μ).
+    pub friction: f64,
+    pub seeds: usize,
+    /// Rolls of the closing axis tried per seed (spread over half a turn).
+    pub rolls: usize,
+    /// How far behind the seed surface the TCP is placed, metres.
+    pub depths: [f64; 4],
+    /// Fewest points between the fingers.
+    pub min_points: usize,
+    /// Free space left between the object and each finger when open, metres.
+    pub clearance: f64,
+    /// Only seeds within this distance of the focus point (when one is given); half of them
+    /// within a quarter of it.
+    pub focus_radius: f64,
+    pub max_candidates: usize,
+    pub seed: u64,
+}
+
+impl Default for AntipodalParams {
+    fn default() -> Self {
+        Self {
+            friction: 0.5,
+            seeds: 160,
+            rolls: 4,
+            depths: [0.004, 0.008, 0.012, 0.016],
+            min_points: 6,
+            clearance: 0.006,
+            focus_radius: 0.12,
+            max_candidates: 40,
+            seed: 0,
+        }
+    }
+}
+
+/// The sampler (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AntipodalSampler {
+    pub gripper: GripperGeometry,
+    pub params: AntipodalParams,
+}
+
+enum Side {
+    InCone,
+    Unseen,
+    Slips,
+}
+
+impl AntipodalSampler {
+    pub fn new(gripper: GripperGeometry, params: AntipodalParams) -> Self {
+        Self { gripper, params }
+    }
+
+    /// The direction of largest spread of the points near `p`, flattened against `approach`.
+    fn principal_direction(
+        &self,
+        cloud: &SceneCloud,
+        p: &Point3<f64>,
+        approach: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let near = cloud.within(p, 0.015);
+        if near.len() < 4 {
+            return None;
+        }
+        let mean = near.iter().map(|&i| cloud.points[i].coords).sum::<Vector3<f64>>()
+            / near.len() as f64;
+        let mut cov = Matrix3::zeros();
+        for &i in &near {
+            let d = cloud.points[i].coords - mean;
+            cov += d * d.transpose();
+        }
+        let eig = cov.symmetric_eigen();
+        let k = eig.eigenvalues.imax();
+        let v: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
+        (v - approach * v.dot(approach)).try_normalize(1e-9)
+    }
+
+    fn side(&self, cloud: &SceneCloud, contacts: &[usize], outward: &Vector3<f64>) -> Side {
+        let cone = self.params.friction.atan().cos();
+        let mut facing = false;
+        for &i in contacts {
+            let Some(n) = cloud.normals[i] else {
+                continue;
+            };
+            let c = n.dot(outward);
+            if c >= cone {
+                return Side::InCone;
+            }
+            facing |= c > 75f64.to_radians().cos();
+        }
+        if facing { Side::Slips } else { Side::Unseen }
+    }
+
+    /// Evaluates the grasp with TCP at `tcp` and rotation `rotation` (camera frame).
+    fn evaluate(
+        &self,
+        cloud: &SceneCloud,
+        tcp: &Point3<f64>,
+        rotation: &UnitQuaternion<f64>,
+    ) -> Option<GraspCandidate> {
+        let g = &self.gripper;
+        let reach = (g.finger_length + g.palm_depth + g.tip)
+            .hypot(g.max_width / 2.0 + g.finger_thickness)
+            .hypot(g.palm_breadth / 2.0);
+        let near = cloud.within(tcp, reach);
+        let t_c_tcp = Pose::from_parts((*tcp).into(), *rotation);
+        let local: Vec<Point3<f64>> = near
+            .iter()
+            .map(|&i| t_c_tcp.inverse_transform_point(&cloud.points[i]))
+            .collect();
+        let open = g.closing_region(g.max_width);
+        let between: Vec<usize> = (0..near.len()).filter(|&k| open.contains(&local[k])).collect();
+        if between.len() < self.params.min_points {
+            return None;
+        }
+        let (lo, hi) = between.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &k| {
+            (lo.min(local[k].y), hi.max(local[k].y))
+        });
+        let width = hi - lo + 2.0 * self.params.clearance;
+        if width > g.max_width {
+            return None;
+        }
+        // The jaws must close across the held segment, not along it.
+        let held: Vec<Point3<f64>> = between.iter().map(|&k| local[k]).collect();
+        let across = principal_axis(&held).map_or(0.0, |e| e.y.abs());
+        if across > 0.5 {
+            return None;
+        }
+        let shift = (hi + lo) / 2.0;
+        let centred = Pose::from_parts(
+            (t_c_tcp * Point3::new(0.0, shift, 0.0)).into(),
+            *rotation,
+        );
+        let y_axis = rotation * Vector3::y();
+        let band = 0.003;
+        let upper: Vec<usize> = between
+            .iter()
+            .filter(|&&k| local[k].y >= hi - band)
+            .map(|&k| near[k])
+            .collect();
+        let lower: Vec<usize> = between
+            .iter()
+            .filter(|&&k| local[k].y <= lo + band)
+            .map(|&k| near[k])
+            .collect();
+        let sides = [
+            self.side(cloud, &upper, &y_axis),
+            self.side(cloud, &lower, &-y_axis),
+        ];
+        if sides.iter().any(|s| matches!(s, Side::Slips))
+            || !sides.iter().any(|s| matches!(s, Side::InCone))
+        {
+            return None;
+        }
+        if self.collides(cloud, &near, &centred, width) {
+            return None;
+        }
+        let side_score: f64 = sides
+            .iter()
+            .map(|s| if matches!(s, Side::InCone) { 1.0 } else { 0.5 })
+            .sum::<f64>()
+            / 2.0;
+        let fill = (between.len() as f64 / 30.0).min(1.0);
+        let narrow = 1.0 - 0.5 * width / g.max_width;
+        Some(GraspCandidate {
+            t_c_tcp: centred,
+            width,
+            score: side_score * fill * narrow * (1.0 - across),
+            origin: GraspOrigin::Antipodal,
+        })
+    }
+
+    /// Whether any cloud point lies inside a finger (at `width`) or the palm.
+    fn collides(&self, cloud: &SceneCloud, near: &[usize], t_c_tcp: &Pose, width: f64) -> bool {
+        self.gripper.collision_boxes(width).iter().any(|b| {
+            let pose = t_c_tcp * b.t_tcp_box;
+            let cuboid = b.cuboid();
+            near.iter()
+                .any(|&i| cuboid.contains_point(&pose, &cloud.points[i]))
+        })
+    }
+
+    fn candidates_at(&self, cloud: &SceneCloud, seed: usize) -> Vec<GraspCandidate> {
+        let Some(normal) = cloud.normals[seed] else {
+            return Vec::new();
+        };
+        let p = cloud.points[seed];
+        let approach = -normal;
+        let Some(along) = self.principal_direction(cloud, &p, &approach) else {
+            return Vec::new();
+        };
+        let base_closing = approach.cross(&along);
+        let axis = Unit::new_normalize(approach);
+        let mut out = Vec::new();
+        for r in 0..self.params.rolls.max(1) {
+            let roll = std::f64::consts::PI * r as f64 / self.params.rolls.max(1) as f64;
+            let closing = Rotation3::from_axis_angle(&axis, roll) * base_closing;
+            let x = closing.cross(&approach);
+            let rotation = UnitQuaternion::from_rotation_matrix(
+                &Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, closing, approach])),
+            );
+            for depth in self.params.depths {
+                let tcp = p + approach * depth;
+                if let Some(c) = self.evaluate(cloud, &tcp, &rotation) {
+                    out.push(c);
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The unit direction of largest spread of `points`.
+fn principal_axis(points: &[Point3<f64>]) -> Option<Vector3<f64>> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mean = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64;
+    let mut cov = Matrix3::zeros();
+    for p in points {
+        let d = p.coords - mean;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let k = eig.eigenvalues.imax();
+    Some(eig.eigenvectors.column(k).into_owned())
+}
+
+/// Keeps the best of candidates closer than 1 cm and 0.3 rad to each other.
+fn suppress_duplicates(mut all: Vec<GraspCandidate>, max: usize) -> Vec<GraspCandidate> {
+    all.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept: Vec<GraspCandidate> = Vec::new();
+    for c in all {
+        let duplicate = kept.iter().any(|k| {
+            (k.t_c_tcp.translation.vector - c.t_c_tcp.translation.vector).norm() < 0.01
+                && k.t_c_tcp.rotation.angle_to(&c.t_c_tcp.rotation) < 0.3
+        });
+        if !duplicate {
+            kept.push(c);
+        }
+        if kept.len() >= max {
+            break;
+        }
+    }
+    kept
+}
+
+impl GraspSource for AntipodalSampler {
+    fn name(&self) -> &str {
+        "antipodal"
+    }
+
+    fn propose(
+        &self,
+        cloud: &SceneCloud,
+        focus: Option<&Point3<f64>>,
+    ) -> Result<Vec<GraspCandidate>, GraspSourceError> {
+        let with_normal = (0..cloud.len()).filter(|&i| cloud.normals[i].is_some());
+        let distance = |i: usize| focus.map_or(0.0, |f| (cloud.points[i] - f).norm());
+        let mut far: Vec<usize> = with_normal
+            .filter(|&i| distance(i) <= self.params.focus_radius)
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.params.seed);
+        far.shuffle(&mut rng);
+        // Half the seeds come from close to the focus, where the caller wants to grasp.
+        let (mut near, far): (Vec<usize>, Vec<usize>) = far
+            .into_iter()
+            .partition(|&i| focus.is_some() && distance(i) <= self.params.focus_radius / 4.0);
+        near.truncate(self.params.seeds / 2);
+        let rest = self.params.seeds - near.len();
+        let seeds: Vec<usize> = near.into_iter().chain(far.into_iter().take(rest)).collect();
+        let all: Vec<GraspCandidate> = seeds
+            .iter()
+            .flat_map(|&s| self.candidates_at(cloud, s))
+            .collect();
+        Ok(suppress_duplicates(all, self.params.max_candidates))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A camera-frame cloud of a horizontal bar (square 1.2 cm section, 15 cm long, along camera
+    /// x) 0.5 m ahead, seen from the front and from above (camera y is down), in front of a wall
+    /// 3 cm behind it.
+    fn bar_scene() -> SceneCloud {
+        let (mut points, mut normals) = (Vec::new(), Vec::new());
+        let t = 0.012;
+        let step = 0.002;
+        let mut x = -0.075;
+        while x <= 0.075 {
+            let mut s = -t / 2.0;
+            while s <= t / 2.0 {
+                // Front face (normal −z, towards the camera), top face (normal −y, up).
+                points.push(Point3::new(x, s, 0.5 - t / 2.0));
+                normals.push(Some(Vector3::new(0.0, 0.0, -1.0)));
+                points.push(Point3::new(x, -t / 2.0, 0.5 + s));
+                normals.push(Some(Vector3::new(0.0, -1.0, 0.0)));
+                s += step;
+            }
+            x += step;
+        }
+        // The wall behind, with a shadow gap where the bar hides it.
+        let mut x: f64 = -0.15;
+        while x <= 0.15 {
+            let mut y: f64 = -0.15;
+            while y <= 0.15 {
+                if !(x.abs() < 0.076 && y.abs() < 0.008) {
+                    points.push(Point3::new(x, y, 0.5 + 0.03));
+                    normals.push(Some(Vector3::new(0.0, 0.0, -1.0)));
+                }
+                y += 0.004;
+            }
+            x += 0.004;
+        }
+        SceneCloud::from_points(points, normals)
+    }
+
+    #[test]
+    fn grasps_on_a_bar_approach_its_front_and_close_across_it() {
+        let sampler = AntipodalSampler::new(GripperGeometry::default(), AntipodalParams::default());
+        let focus = Point3::new(0.0, 0.0, 0.5);
+        let grasps = sampler.propose(&bar_scene(), Some(&focus)).unwrap();
+        assert!(!grasps.is_empty(), "no grasp found on the bar");
+        let best = grasps[0];
+        let approach = best.t_c_tcp.rotation * Vector3::z();
+        let closing = best.t_c_tcp.rotation * Vector3::y();
+        assert!(approach.z > 0.9, "approach {approach}");
+        assert!(closing.x.abs() < 0.3, "closing along the bar: {closing}");
+        assert!(best.width < 0.04 && best.width > 0.012, "{}", best.width);
+        let centre = best.t_c_tcp.translation.vector;
+        assert!(centre.y.abs() < 0.006 && (centre.z - 0.5).abs() < 0.012, "{centre}");
+    }
+
+    #[test]
+    fn a_flat_wall_gives_no_grasp() {
+        let (mut points, mut normals) = (Vec::new(), Vec::new());
+        for i in 0..60 {
+            for j in 0..60 {
+                points.push(Point3::new(-0.12 + 0.004 * i as f64, -0.12 + 0.004 * j as f64, 0.6));
+                normals.push(Some(Vector3::new(0.0, 0.0, -1.0)));
+            }
+        }
+        let sampler = AntipodalSampler::new(GripperGeometry::default(), AntipodalParams::default());
+        let grasps = sampler
+            .propose(&SceneCloud::from_points(points, normals), None)
+            .unwrap();
+        assert!(grasps.is_empty(), "{} grasps on a wall", grasps.len());
+    }
+}

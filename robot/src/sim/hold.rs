@@ -1,0 +1,147 @@
+//! A held handle: the part follows the gripper along the joint's feasible motion.
+//!
+//! The gripper's commanded position is projected on what the joint allows (a slide along the
+//! axis, or a turn about the hinge, within the limits). The part moves there, and the gripper
+//! ends where the rigidly held handle puts it. The rest of the commanded motion (pulling against
+//! the hinge, pushing past a limit, twisting the handle) is resisted, measured and counted; past
+//! a slip distance the fingers lose the handle.
+
+use nalgebra::Vector3;
+use zm_datasets::pose::Pose;
+use zm_datasets::scene::{ArticulatedPart, JointKind};
+
+/// The gripper holds part `part`'s handle; `t_handle_tcp` is where it took hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hold {
+    pub part: usize,
+    pub t_handle_tcp: Pose,
+}
+
+/// The outcome of one commanded motion while holding.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Follow {
+    /// The part's new joint position.
+    pub q: f64,
+    /// Where the held handle puts the TCP (world frame).
+    pub t_world_tcp: Pose,
+    /// Distance between the commanded and the constrained TCP position, metres.
+    pub resisted_translation: f64,
+    /// Angle between the commanded and the constrained TCP orientation, radians.
+    pub resisted_rotation: f64,
+}
+
+impl Hold {
+    /// The TCP pose the handle holds it at when the joint is at `q`.
+    pub fn tcp_at(&self, part: &ArticulatedPart, q: f64) -> Pose {
+        part.handle_pose(q) * self.t_handle_tcp
+    }
+
+    /// Moves the part as the commanded TCP `commanded` (world frame) drags it from joint
+    /// position `q`.
+    pub fn follow(&self, part: &ArticulatedPart, q: f64, commanded: &Pose) -> Follow {
+        let joint = &part.joint;
+        let held = self.tcp_at(part, q).translation.vector;
+        let target = commanded.translation.vector;
+        let axis = joint.axis.into_inner();
+        let delta = match joint.kind {
+            JointKind::Prismatic => (target - held).dot(&axis),
+            JointKind::Revolute => {
+                let pivot = joint.pivot.coords;
+                let flat = |v: Vector3<f64>| v - axis * v.dot(&axis);
+                let (from, to) = (flat(held - pivot), flat(target - pivot));
+                if from.norm() < 1e-6 || to.norm() < 1e-6 {
+                    0.0
+                } else {
+                    from.cross(&to).dot(&axis).atan2(from.dot(&to))
+                }
+            }
+        };
+        let q_new = joint.clamp(q + delta);
+        let t_world_tcp = self.tcp_at(part, q_new);
+        Follow {
+            q: q_new,
+            t_world_tcp,
+            resisted_translation: (t_world_tcp.translation.vector - target).norm(),
+            resisted_rotation: t_world_tcp.rotation.angle_to(&commanded.rotation),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Point3, Translation3, Unit, UnitQuaternion};
+    use zm_datasets::render::Mesh;
+    use zm_datasets::scene::{Handle, Joint, PartKind};
+
+    fn part(kind: JointKind) -> ArticulatedPart {
+        ArticulatedPart {
+            name: "p".into(),
+            kind: if kind == JointKind::Prismatic {
+                PartKind::Drawer
+            } else {
+                PartKind::Door
+            },
+            joint: Joint {
+                kind,
+                axis: if kind == JointKind::Prismatic {
+                    Vector3::y_axis()
+                } else {
+                    Vector3::z_axis()
+                },
+                pivot: Point3::origin(),
+                lower: 0.0,
+                upper: 1.0,
+            },
+            rest_pose: Pose::identity(),
+            mesh: Mesh::new(),
+            handle: Handle {
+                t_part_handle: Pose::translation(0.5, 0.05, 0.0),
+                length: 0.15,
+                thickness: 0.012,
+                standoff: 0.03,
+            },
+            front_normal: Unit::new_normalize(Vector3::y()),
+            front_size: [0.5, 0.5],
+        }
+    }
+
+    fn hold_at_handle(p: &ArticulatedPart) -> Hold {
+        let _ = p;
+        Hold {
+            part: 0,
+            t_handle_tcp: Pose::identity(),
+        }
+    }
+
+    #[test]
+    fn a_drawer_follows_the_pull_and_resists_the_sideways_part() {
+        let p = part(JointKind::Prismatic);
+        let h = hold_at_handle(&p);
+        let start = h.tcp_at(&p, 0.0);
+        let pulled = Pose::translation(0.03, 0.1, 0.0) * start;
+        let f = h.follow(&p, 0.0, &pulled);
+        assert!((f.q - 0.1).abs() < 1e-12);
+        assert!((f.resisted_translation - 0.03).abs() < 1e-12);
+        // Pushing past the closed limit moves nothing and is all resisted.
+        let pushed = Pose::translation(0.0, -0.05, 0.0) * start;
+        let f = h.follow(&p, 0.0, &pushed);
+        assert_eq!(f.q, 0.0);
+        assert!((f.resisted_translation - 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_door_turns_with_a_tangential_pull_and_resists_a_radial_one() {
+        let p = part(JointKind::Revolute);
+        let h = hold_at_handle(&p);
+        let start = h.tcp_at(&p, 0.0);
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2);
+        let swung = Pose::from_parts(Translation3::identity(), turn) * start;
+        let f = h.follow(&p, 0.0, &swung);
+        assert!((f.q - 0.2).abs() < 1e-9 && f.resisted_translation < 1e-9);
+        assert!(f.resisted_rotation < 1e-9);
+        let radial = Pose::translation(0.1, 0.0, 0.0) * start;
+        let f = h.follow(&p, 0.0, &radial);
+        assert!(f.q.abs() < 1e-9 && (f.resisted_translation - 0.1).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,13 @@
+//! The simulator: an ideal-tracking arm (every commanded configuration is reached) in a
+//! randomized kitchen from `zm-datasets`, seen by a camera rendered with the same renderer as
+//! the synthetic human videos, with a gripper drawn instead of a hand.
+
+pub mod hold;
+pub mod placement;
+pub mod sim_robot;
+pub mod task;
+
+pub use hold::{Follow, Hold};
+pub use placement::Placement;
+pub use sim_robot::{SimConfig, SimError, SimRobot};
+pub use task::{SimTask, TaskError, skill_from_task};

@@ -1,0 +1,182 @@
+//! Random, seeded placement of the robot base and the camera around the task's part, as an
+//! experimenter would set up a trial: the robot stands in front of the part where it can reach
+//! the handle along the whole motion to success, and the camera looks at the handle from above
+//! and to one side (the hinge side for doors, whose handles turn towards it).
+
+use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::Rng;
+use zm_datasets::pose::Pose;
+use zm_datasets::scene::{ArticulatedPart, PartKind};
+use zm_datasets::synth::camera_motion::look_at;
+
+use super::task::SimTask;
+use crate::kinematics::{ArmModel, IkOptions};
+use crate::safety::SafetyLimits;
+
+/// Where everything stands in the kitchen's world frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placement {
+    /// Base → world.
+    pub t_wb: Pose,
+    /// World → camera.
+    pub t_cw: Pose,
+    /// The arm's start configuration: the gripper backed off in front of the handle.
+    pub home_q: Vec<f64>,
+}
+
+/// The TCP orientation of a straight-on grasp on a handle, in the handle frame: approach into
+/// the front (TCP z = −handle z), jaws closing across the bar (TCP y = ±handle y).
+pub fn nominal_grasp_rotations() -> [UnitQuaternion<f64>; 2] {
+    let straight = Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI);
+    let flipped = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    [straight, flipped].map(|r| UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// Draws placements until one passes the reachability check, at most `tries` times.
+pub fn random_placement<R: Rng + ?Sized>(
+    rng: &mut R,
+    part: &ArticulatedPart,
+    task: &SimTask,
+    arm: &ArmModel,
+    limits: &SafetyLimits,
+    tries: usize,
+) -> Option<Placement> {
+    (0..tries).find_map(|_| try_placement(rng, part, task, arm, limits))
+}
+
+fn try_placement<R: Rng + ?Sized>(
+    rng: &mut R,
+    part: &ArticulatedPart,
+    task: &SimTask,
+    arm: &ArmModel,
+    limits: &SafetyLimits,
+) -> Option<Placement> {
+    let start = part.handle_pose(task.q_start).translation.vector;
+    let success = part.handle_pose(task.q_success()).translation.vector;
+    let reference = (start + success) / 2.0;
+    // +1 when the camera stands on the +x side of the part.
+    let camera_side = match part.kind {
+        PartKind::Door => (part.joint.pivot.x - start.x).signum(),
+        PartKind::Drawer => {
+            if rng.random_bool(0.5) {
+                1.0
+            } else {
+                -1.0
+            }
+        }
+    };
+    let reach = if arm.dof() >= 7 { 0.85 } else { 0.62 };
+    let base_position = Vector3::new(
+        reference.x - camera_side * rng.random_range(0.0..0.15),
+        reference.y + reach * rng.random_range(0.5..0.68),
+        (reference.z - rng.random_range(0.0..0.3)).max(0.0),
+    );
+    // The base's x axis faces the cabinet (world −y), give or take.
+    let yaw = -std::f64::consts::FRAC_PI_2 + rng.random_range(-0.25..0.25);
+    let t_wb = Pose::from_parts(
+        Translation3::from(base_position),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+    );
+    let t_bw = t_wb.inverse();
+    let grasp_q = reachable_grasp(part, task, arm, limits, &t_bw, rng)?;
+    let home_q = home_configuration(part, task, arm, &t_bw, &grasp_q, rng)?;
+
+    let eye = Point3::from(
+        reference
+            + Vector3::new(
+                camera_side * rng.random_range(0.2..0.4),
+                rng.random_range(0.45..0.65),
+                rng.random_range(0.3..0.5),
+            ),
+    );
+    let target = Point3::from(reference + Vector3::new(0.0, 0.03, 0.0));
+    let r_wc = look_at(&eye, &target, rng.random_range(-0.05..0.05));
+    let t_cw = Pose::from_parts(Translation3::from(eye.coords), r_wc).inverse();
+    Some(Placement {
+        t_wb,
+        t_cw,
+        home_q,
+    })
+}
+
+/// The configuration grasping the handle at the task's start, provided that one of the nominal
+/// grasps can follow the handle, by tracking IK, from start to past the success point.
+fn reachable_grasp<R: Rng + ?Sized>(
+    part: &ArticulatedPart,
+    task: &SimTask,
+    arm: &ArmModel,
+    limits: &SafetyLimits,
+    t_bw: &Pose,
+    rng: &mut R,
+) -> Option<Vec<f64>> {
+    let beyond = task.q_start + 1.15 * (task.q_success() - task.q_start);
+    for rotation in nominal_grasp_rotations() {
+        let grasp_at = |q: f64| {
+            t_bw * part.handle_pose(q) * Pose::from_parts(Translation3::identity(), rotation)
+        };
+        let Ok(first) = arm.inverse(&grasp_at(task.q_start), &arm.home, &IkOptions::global(), rng)
+        else {
+            continue;
+        };
+        let mut q = first.q.clone();
+        let steps = 12;
+        let followed = (1..=steps).all(|k| {
+            let joint_q = task.q_start + (beyond - task.q_start) * k as f64 / steps as f64;
+            let target = grasp_at(joint_q);
+            let inside = limits
+                .workspace
+                .contains(&Point3::from(target.translation.vector));
+            match arm.inverse(&target, &q, &IkOptions::tracking(), rng) {
+                Ok(s) if inside && comfortably_inside(arm, &s.q, COMFORT) => {
+                    q = s.q;
+                    true
+                }
+                _ => false,
+            }
+        });
+        if followed && comfortably_inside(arm, &first.q, COMFORT) {
+            return Some(first.q);
+        }
+    }
+    None
+}
+
+/// Planned configurations keep this far from the joint limits (radians), so the executor's
+/// small corrections never run into one.
+const COMFORT: f64 = 0.2;
+
+fn comfortably_inside(arm: &ArmModel, q: &[f64], margin: f64) -> bool {
+    q.iter()
+        .zip(&arm.joints)
+        .all(|(v, j)| *v > j.lower + margin && *v < j.upper - margin)
+}
+
+/// The start configuration: the grasp backed off 0.22 m along the approach and raised 0.06 m,
+/// with the gripper turned at random about its approach axis (up to ±70°) and tilted (±15°),
+/// as a robot parked in a generic pose would be; found from the grasp configuration so the arm
+/// need not swing to reach it.
+fn home_configuration<R: Rng + ?Sized>(
+    part: &ArticulatedPart,
+    task: &SimTask,
+    arm: &ArmModel,
+    t_bw: &Pose,
+    grasp_q: &[f64],
+    rng: &mut R,
+) -> Option<Vec<f64>> {
+    let grasp = arm.tcp_pose(grasp_q);
+    let front = t_bw.rotation * part.front_normal_at(task.q_start).into_inner();
+    let up = t_bw.rotation * Vector3::z();
+    let turn = UnitQuaternion::from_euler_angles(
+        rng.random_range(-0.26..0.26),
+        rng.random_range(-0.26..0.26),
+        rng.random_range(-1.22..1.22),
+    );
+    let home = Pose::from_parts(
+        Translation3::from(grasp.translation.vector + front * 0.22 + up * 0.06),
+        grasp.rotation * turn,
+    );
+    arm.inverse(&home, grasp_q, &IkOptions::global(), rng)
+        .ok()
+        .map(|s| s.q)
+        .filter(|q| comfortably_inside(arm, q, COMFORT))
+}
