@@ -4,13 +4,13 @@
 
 pub mod action;
 pub mod camera;
+pub mod curate;
+pub mod epic;
 pub mod error;
-pub mod pose;
-pub mod taxonomy;
 pub mod format;
 pub mod hands;
+pub mod pose;
 pub mod render;
-pub mod epic;
 pub mod scene;
-pub mod curate;
 pub mod synth;
+pub mod taxonomy;

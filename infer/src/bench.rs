@@ -44,9 +44,7 @@ pub fn random_network(arch: Arch, size: BenchSize, device: &Device) -> Result<Ne
                 BenchSize::Small => ActConfig::small(),
                 BenchSize::Zeromimic | BenchSize::Lerobot => ActConfig::default(),
             };
-            Network::Act(Box::new(
-                Act::new(&config, device).map_err(|e| model_err(e.to_string()))?,
-            ))
+            Network::act(Act::new(&config, device).map_err(|e| model_err(e.to_string()))?)
         }
         Arch::Diffusion => {
             let config = match size {

@@ -168,7 +168,7 @@ fn load_project(
         PolicyConfig::Diffusion(c) => c.num_cameras,
     };
     let network = match loaded.policy {
-        checkpoint::Policy::Act(m) => Network::Act(m),
+        checkpoint::Policy::Act(m) => Network::act(*m),
         checkpoint::Policy::Diffusion(m) => Network::Diffusion(m),
     };
     Ok(LoadedNetwork {
@@ -192,11 +192,7 @@ fn load_lerobot(
                 [_, h, w] => [h, w],
                 _ => [0, 0],
             };
-            (
-                Network::Act(Box::new(imported.model)),
-                imported.camera_keys,
-                hw,
-            )
+            (Network::act(imported.model), imported.camera_keys, hw)
         }
         Arch::Diffusion => {
             let imported = lerobot::diffusion::load_diffusion(dir, device)?;

@@ -79,7 +79,7 @@ pub fn network_from_static(
         PolicyConfig::Act(c) => {
             let mut model = Act::new(c, device).map_err(|e| model_err(e.to_string()))?;
             apply_static(&mut model, weights)?;
-            Network::Act(Box::new(model))
+            Network::act(model)
         }
         PolicyConfig::Diffusion(c) => {
             let mut model =
@@ -102,6 +102,11 @@ fn apply_static<M: ModuleSnapshot>(
             message,
         })
     };
+    if !(weights.as_ptr() as usize).is_multiple_of(WEIGHTS_ALIGN) {
+        return Err(weights_err(format!(
+            "the weight bytes must be {WEIGHTS_ALIGN}-byte aligned (they are viewed as f32 in place)"
+        )));
+    }
     let mut store = BurnpackStore::from_static(weights);
     let result = module
         .load_from(&mut store)

@@ -15,6 +15,7 @@ pub mod draw;
 pub mod embedded;
 pub mod ensemble;
 pub mod error;
+pub mod fast;
 pub mod lerobot_stats;
 pub mod network;
 pub mod overlay;

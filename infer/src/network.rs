@@ -2,17 +2,18 @@
 //! every input shape checked first (burn's modules panic on a shape they cannot use).
 
 use burn::tensor::{Tensor, TensorData};
-use zm_model::act::{Act, ActObservation};
+
 use zm_model::diffusion::{DiffusionObservation, DiffusionPolicy};
 
 use crate::checkpoint::Arch;
 use crate::error::InferError;
+use crate::fast::ActNetwork;
 
 /// A loaded network (boxed: the module structs are large).
 #[derive(Debug, Clone)]
 pub enum Network {
-    /// ACT (inference with the latent at zero).
-    Act(Box<Act>),
+    /// ACT (inference with the latent at zero), with its folded fast trunk when it has one.
+    Act(Box<ActNetwork>),
     /// Diffusion Policy (DDIM / DDPM sampling from a prior sample).
     Diffusion(Box<DiffusionPolicy>),
 }
@@ -33,6 +34,11 @@ pub struct NormalizedInput {
 }
 
 impl Network {
+    /// ACT, wrapped for inference (its trunk folded when it uses frozen batch norm).
+    pub fn act(model: zm_model::act::Act) -> Self {
+        Self::Act(Box::new(ActNetwork::new(model)))
+    }
+
     /// Which network this is.
     pub fn arch(&self) -> Arch {
         match self {
@@ -99,10 +105,7 @@ impl Network {
     pub fn forward(&self, input: NormalizedInput) -> Result<Tensor<3>, InferError> {
         self.check(&input)?;
         Ok(match self {
-            Self::Act(m) => m.forward_inference(ActObservation {
-                state: input.state,
-                images: input.images,
-            }),
+            Self::Act(m) => m.forward_inference(input.images, input.state)?,
             Self::Diffusion(m) => {
                 let [b, n, c, h, w] = input.images.dims();
                 let state = input

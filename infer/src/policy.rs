@@ -74,7 +74,6 @@ pub struct PolicyInfo {
 }
 
 /// A loaded policy, ready to predict.
-#[derive(Debug)]
 pub struct Policy {
     network: Network,
     device: Device,
@@ -82,6 +81,17 @@ pub struct Policy {
     prep: Vec<ImagePrep>,
     seed: u64,
     ensembler: Option<Mutex<TemporalEnsembler>>,
+}
+
+impl std::fmt::Debug for Policy {
+    /// The facts, not the weights.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Policy")
+            .field("info", &self.info)
+            .field("seed", &self.seed)
+            .field("temporal_ensembling", &self.ensembler.is_some())
+            .finish_non_exhaustive()
+    }
 }
 
 impl Policy {

@@ -71,13 +71,23 @@ impl ImageNormalization {
 
 /// Image preprocessing of one policy: target size, rules and a per-channel lookup table of the
 /// 256 normalized values (one table read per sample instead of a divide).
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct ImagePrep {
     width: u32,
     height: u32,
     rule: ResizeRule,
     allow_gray: bool,
     table: [[f32; 256]; 3],
+}
+
+impl std::fmt::Debug for ImagePrep {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ImagePrep")
+            .field("size", &(self.width, self.height))
+            .field("rule", &self.rule)
+            .field("allow_gray", &self.allow_gray)
+            .finish_non_exhaustive()
+    }
 }
 
 impl ImagePrep {

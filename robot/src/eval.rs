@@ -73,17 +73,41 @@ pub enum EvalError {
     Log(#[from] LogError),
 }
 
-/// Runs one episode on a new simulated trial drawn from `seed`.
+/// How many times a trial's set-up is redrawn when no reachable placement is found, as an
+/// experimenter would re-place the robot.
+const MAX_REDRAWS: usize = 20;
+
+/// A simulated trial drawn from `seed`, redrawn from derived seeds while no reachable placement
+/// exists. Returns the trial and the seed that made it.
+pub fn sim_trial(config: &SimConfig, seed: u64) -> Result<(SimRobot, u64), SimError> {
+    let mut last = None;
+    for attempt in 0..=MAX_REDRAWS {
+        let s = if attempt == 0 {
+            seed
+        } else {
+            trial_seed(seed, attempt)
+        };
+        match SimRobot::new(config.clone(), s) {
+            Ok(sim) => return Ok((sim, s)),
+            Err(e @ SimError::NoPlacement(_)) => last = Some(e),
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last.unwrap_or(SimError::NoPlacement(config.placement_tries)))
+}
+
+/// Runs one episode on a new simulated trial drawn from `seed` (see [`sim_trial`]); returns the
+/// report, the simulator after the episode, and the seed of the trial.
 pub fn run_sim_episode(
     episode: &SimEpisode,
     seed: u64,
     log: &mut EpisodeLog,
-) -> Result<(EpisodeReport, SimRobot), SimError> {
+) -> Result<(EpisodeReport, SimRobot, u64), SimError> {
     let config = SimConfig {
         image_size: episode.image_size,
         ..SimConfig::new(episode.skill, episode.arm.clone())
     };
-    let mut sim = SimRobot::new(config, seed)?;
+    let (mut sim, seed) = sim_trial(&config, seed)?;
     let calibration = sim.calibration();
     let gripper = sim.config().gripper;
     let guard = SafetyGuard::new(episode.arm.clone(), SafetyLimits::for_arm(&episode.arm));
@@ -118,7 +142,13 @@ pub fn run_sim_episode(
         config,
     );
     let report = executor
-        .run(&task, &HandleLabelAffordance, &sampler, policy.as_ref(), &goal)
+        .run(
+            &task,
+            &HandleLabelAffordance,
+            &sampler,
+            policy.as_ref(),
+            &goal,
+        )
         .unwrap_or_else(|e| EpisodeReport {
             outcome: Outcome::Failure {
                 stage: Stage::PostGrasp,
@@ -132,7 +162,7 @@ pub fn run_sim_episode(
             candidates: 0,
             progress: None,
         });
-    Ok((report, sim))
+    Ok((report, sim, seed))
 }
 
 /// A failure whose contact point missed the task's handle is the affordance's failure, whatever
@@ -198,10 +228,10 @@ pub fn wilson_interval(successes: usize, n: usize, z: f64) -> [f64; 2] {
     [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
-/// The seed of trial `k` of an evaluation seeded `seed` (SplitMix64, so trials are independent).
+/// The seed of trial `k` of an evaluation seeded `seed`, and of the `k`-th redraw of a trial
+/// (SplitMix64, so trials are independent).
 pub fn trial_seed(seed: u64, k: usize) -> u64 {
-    let mut z = seed
-        .wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1));
+    let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(k as u64 + 1));
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -216,20 +246,13 @@ pub fn evaluate(
 ) -> Result<EvalReport, EvalError> {
     let mut results = Vec::with_capacity(trials);
     for trial in 0..trials {
-        // A set-up that cannot place the robot is redrawn, as an experimenter would re-place it.
-        let mut attempt = 0;
-        let (report, sim, trial_seed_used, log) = loop {
-            let s = trial_seed(seed, trial * 7 + attempt);
-            let mut log = match log_dir {
-                Some(dir) => EpisodeLog::create(&dir.join(format!("trial_{trial}.mcap")))?,
-                None => EpisodeLog::disabled(),
-            };
-            match run_sim_episode(episode, s, &mut log) {
-                Ok((report, sim)) => break (report, sim, s, log),
-                Err(SimError::NoPlacement(_)) if attempt < 6 => attempt += 1,
-                Err(source) => return Err(EvalError::Setup { trial, source }),
-            }
+        let mut log = match log_dir {
+            Some(dir) => EpisodeLog::create(&dir.join(format!("trial_{trial}.mcap")))?,
+            None => EpisodeLog::disabled(),
         };
+        let (report, sim, trial_seed_used) =
+            run_sim_episode(episode, trial_seed(seed, trial), &mut log)
+                .map_err(|source| EvalError::Setup { trial, source })?;
         let handle = sim_handle_at_start(&sim);
         let outcome = attribute(&report, &handle);
         let mut meta = BTreeMap::new();
@@ -264,11 +287,15 @@ fn summarize(episode: &SimEpisode, seed: u64, results: Vec<TrialResult>) -> Eval
         .iter()
         .filter(|r| r.outcome == Outcome::Success)
         .count();
-    let mut failures_by_stage: BTreeMap<String, usize> =
-        Stage::ALL.iter().map(|s| (s.name().to_string(), 0)).collect();
+    let mut failures_by_stage: BTreeMap<String, usize> = Stage::ALL
+        .iter()
+        .map(|s| (s.name().to_string(), 0))
+        .collect();
     for r in &results {
         if let Outcome::Failure { stage, .. } = &r.outcome {
-            *failures_by_stage.entry(stage.name().to_string()).or_default() += 1;
+            *failures_by_stage
+                .entry(stage.name().to_string())
+                .or_default() += 1;
         }
     }
     EvalReport {
@@ -297,7 +324,10 @@ mod tests {
     fn wilson_interval_matches_known_values() {
         // 8 of 10: [0.4902, 0.9433] (Wilson, z = 1.96).
         let [lo, hi] = wilson_interval(8, 10, 1.959_963_984_540_054);
-        assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
         let [lo, hi] = wilson_interval(0, 20, 1.96);
         assert_eq!(lo, 0.0);
         assert!((hi - 0.1611).abs() < 1e-3, "{hi}");

@@ -71,7 +71,10 @@ pub enum Outcome {
     Success,
     /// Every query ran without a refusal; the robot cannot tell whether the goal was reached.
     Completed,
-    Failure { stage: Stage, reason: String },
+    Failure {
+        stage: Stage,
+        reason: String,
+    },
 }
 
 impl Outcome {
@@ -240,7 +243,11 @@ impl<'a> Executor<'a> {
     }
 
     /// Checks and executes one TCP target (base frame).
-    fn step_to(&mut self, target: &Pose, stage: Stage) -> Result<Result<RobotState, Stop>, ExecError> {
+    fn step_to(
+        &mut self,
+        target: &Pose,
+        stage: Stage,
+    ) -> Result<Result<RobotState, Stop>, ExecError> {
         let state = self.robot.state()?;
         match self.guard.plan_step(&state.q, target) {
             Ok(command) => {
@@ -315,7 +322,8 @@ impl<'a> Executor<'a> {
             &t_c_tcp.rotation,
             self.gripper.max_width,
         );
-        self.log.grasps(t, &candidates, selected.as_ref(), &self.gripper);
+        self.log
+            .grasps(t, &candidates, selected.as_ref(), &self.gripper);
         let Some(grasp) = selected.map(|g| closest_equivalent(&g, &t_c_tcp.rotation)) else {
             return stop(
                 Stage::Grasp,
@@ -331,8 +339,12 @@ impl<'a> Executor<'a> {
             Ok(c) => c,
             Err(e) => return stop(Stage::Approach, e.to_string()),
         };
-        let plan = match collider.plan(&self.gripper, &t_c_tcp, &grasp, self.config.pre_grasp_standoff)
-        {
+        let plan = match collider.plan(
+            &self.gripper,
+            &t_c_tcp,
+            &grasp,
+            self.config.pre_grasp_standoff,
+        ) {
             Ok(plan) => plan,
             Err(e) => {
                 self.log.event(t, Level::Warning, &format!("approach: {e}"));
@@ -349,14 +361,18 @@ impl<'a> Executor<'a> {
         let closed = self.robot.gripper(GripperCommand::Close)?;
         let t = self.robot.state()?.time_ns;
         if closed.width <= self.guard.arm.gripper_width[0] + 1e-3 {
-            self.log.event(t, Level::Warning, "grasp: the gripper closed on nothing");
+            self.log
+                .event(t, Level::Warning, "grasp: the gripper closed on nothing");
             return stop(Stage::Grasp, "the gripper closed on nothing".into());
         }
         if let Some(progress) = self.robot.task_progress()
             && !progress.holding_target
         {
-            self.log
-                .event(t, Level::Warning, "grasp: holding something other than the task's handle");
+            self.log.event(
+                t,
+                Level::Warning,
+                "grasp: holding something other than the task's handle",
+            );
             return stop(
                 Stage::Grasp,
                 "holding something other than the task's handle".into(),
@@ -394,7 +410,10 @@ impl<'a> Executor<'a> {
                         return Ok(Ok(Outcome::Success));
                     }
                     if !progress.holding_target {
-                        return stop(Stage::PostGrasp, "the handle slipped out of the gripper".into());
+                        return stop(
+                            Stage::PostGrasp,
+                            "the handle slipped out of the gripper".into(),
+                        );
                     }
                 }
             }

@@ -162,7 +162,11 @@ fn transform_from_spec(spec: &TransformSpec) -> Result<Pose, String> {
             translation,
             quaternion_wxyz,
         } => {
-            if !translation.iter().chain(quaternion_wxyz).all(|v| v.is_finite()) {
+            if !translation
+                .iter()
+                .chain(quaternion_wxyz)
+                .all(|v| v.is_finite())
+            {
                 return Err("non-finite value".into());
             }
             let [w, x, y, z] = *quaternion_wxyz;
@@ -278,7 +282,9 @@ mod tests {
         let parsed = Calibration::from_json_str(&calib.to_json(), "a.json").unwrap();
         assert!((parsed.t_bc.translation.vector - pose.translation.vector).norm() < 1e-12);
         let m = pose.to_homogeneous();
-        let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
+        let rows: Vec<Vec<f64>> = (0..4)
+            .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+            .collect();
         let text = serde_json::json!({
             "t_bc": {"matrix": rows},
             "intrinsics": {"width": 456, "height": 256, "fx": 250.0, "fy": 249.0, "cx": 228.0, "cy": 128.0}
@@ -292,7 +298,9 @@ mod tests {
     fn bad_calibrations_name_the_field() {
         let text = r#"{"t_bc": {"translation": [0,0,0], "quaternion_wxyz": [2,0,0,0]},
             "intrinsics": {"width": 4, "height": 4, "fx": 1, "fy": 1, "cx": 2, "cy": 2}}"#;
-        let err = Calibration::from_json_str(text, "c.json").unwrap_err().to_string();
+        let err = Calibration::from_json_str(text, "c.json")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("c.json") && err.contains("t_bc"), "{err}");
         let skewed = r#"{"t_bc": {"matrix": [[1,0,0,0],[0,2,0,0],[0,0,1,0],[0,0,0,1]]},
             "intrinsics": {"width": 4, "height": 4, "fx": 1, "fy": 1, "cx": 2, "cy": 2}}"#;

@@ -139,8 +139,11 @@ impl GripperGeometry {
         let palm = self.palm();
         mesh.append(&Mesh::cuboid(palm.half_extents, metal).transformed(&palm.t_tcp_box));
         let wrist_start = self.tip - self.finger_length - self.palm_depth;
-        let wrist = Mesh::cylinder(0.035, 0.06, 12, dark)
-            .transformed(&Pose::translation(0.0, 0.0, wrist_start - 0.06));
+        let wrist = Mesh::cylinder(0.035, 0.06, 12, dark).transformed(&Pose::translation(
+            0.0,
+            0.0,
+            wrist_start - 0.06,
+        ));
         mesh.append(&wrist);
         mesh.transformed(t_world_tcp)
     }
@@ -159,7 +162,10 @@ mod tests {
         let [left, right] = g.fingers(0.05);
         assert!(left.contains(&Point3::new(0.0, 0.031, 0.0)));
         assert!(right.contains(&Point3::new(0.0, -0.031, 0.0)));
-        assert!(g.palm().contains(&Point3::new(0.0, 0.0, g.tip - g.finger_length - 0.01)));
+        assert!(
+            g.palm()
+                .contains(&Point3::new(0.0, 0.0, g.tip - g.finger_length - 0.01))
+        );
         assert!(!g.palm().contains(&Point3::origin()));
     }
 }

@@ -2,6 +2,7 @@
 //! seeded simulated trials.
 
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -14,8 +15,8 @@ use zm_robot::eval::{PolicyChoice, SimEpisode, evaluate, run_sim_episode};
 use zm_robot::executor::{Executor, ExecutorConfig};
 use zm_robot::frames::{Calibration, Retargeting};
 use zm_robot::grasp::{
-    Affordance, AntipodalParams, AntipodalSampler, GraspGroupSource, GraspSource,
-    SelectionMode, VrbJsonAffordance,
+    Affordance, AntipodalParams, AntipodalSampler, GraspGroupSource, GraspSource, SelectionMode,
+    VrbJsonAffordance,
 };
 use zm_robot::gripper::GripperGeometry;
 use zm_robot::kinematics::ArmModel;
@@ -25,7 +26,11 @@ use zm_robot::safety::{SafetyGuard, SafetyLimits};
 use zm_robot::sim::skill_from_task;
 
 #[derive(Parser)]
-#[command(name = "zm-robot", version, about = "ZeroMimic robot executor: sim, bridge, eval")]
+#[command(
+    name = "zm-robot",
+    version,
+    about = "ZeroMimic robot executor: sim, bridge, eval"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -154,9 +159,10 @@ fn image_size(text: &str) -> Result<[u32; 2]> {
 
 fn policy_choice(common: &Common) -> Result<PolicyChoice> {
     if let Some(dir) = &common.checkpoint {
-        return Err(load_checkpoint_policy(dir).err().map(anyhow::Error::from).unwrap_or_else(
-            || anyhow::anyhow!("checkpoint policies are not wired in yet"),
-        ));
+        return Err(load_checkpoint_policy(dir)
+            .err()
+            .map(anyhow::Error::from)
+            .unwrap_or_else(|| anyhow::anyhow!("checkpoint policies are not wired in yet")));
     }
     Ok(match common.policy {
         PolicyArg::Zero => PolicyChoice::Zero,
@@ -166,9 +172,23 @@ fn policy_choice(common: &Common) -> Result<PolicyChoice> {
 
 fn main() {
     if let Err(e) = run(Cli::parse()) {
-        eprintln!("zm-robot: {e:#}");
-        std::process::exit(1);
+        // A closed pipe (`zm-robot eval | head`) is the reader's choice, not a failure.
+        let broken_pipe = e
+            .downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe);
+        if !broken_pipe {
+            eprintln!("zm-robot: {e:#}");
+            std::process::exit(1);
+        }
     }
+}
+
+/// Writes to stdout, returning an error instead of panicking when the pipe is closed.
+fn out(text: &str) -> Result<()> {
+    let mut stdout = std::io::stdout().lock();
+    stdout.write_all(text.as_bytes())?;
+    stdout.write_all(b"\n")?;
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -195,9 +215,9 @@ fn run(cli: Cli) -> Result<()> {
             }
             let report = evaluate(&episode, trials, seed, log_dir.as_ref())?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                out(&serde_json::to_string_pretty(&report)?)?;
             } else {
-                println!(
+                out(&format!(
                     "{} with the {} policy ({}): {}/{} = {:.0} % (95 % CI {:.0}–{:.0} %)",
                     report.skill,
                     report.policy,
@@ -207,9 +227,9 @@ fn run(cli: Cli) -> Result<()> {
                     100.0 * report.success_rate,
                     100.0 * report.ci95[0],
                     100.0 * report.ci95[1]
-                );
+                ))?;
                 for (stage, n) in &report.failures_by_stage {
-                    println!("  failed at {stage}: {n}");
+                    out(&format!("  failed at {stage}: {n}"))?;
                 }
             }
             Ok(())
@@ -242,12 +262,18 @@ fn run(cli: Cli) -> Result<()> {
                         max_queries: common.max_queries,
                         ..SimEpisode::new(skill, policy_choice(&common)?)
                     };
-                    if calib.is_some() || affordance.is_some() || grasps.is_some() || goal.is_some() {
+                    if calib.is_some() || affordance.is_some() || grasps.is_some() || goal.is_some()
+                    {
                         eprintln!(
                             "zm-robot: note: the simulator uses its own calibration, affordance heuristic and antipodal sampler; --calib/--affordance/--grasps/--goal are for the bridge"
                         );
                     }
-                    let (report, _) = run_sim_episode(&episode, seed, &mut episode_log)?;
+                    let (report, _, used) = run_sim_episode(&episode, seed, &mut episode_log)?;
+                    if used != seed {
+                        eprintln!(
+                            "zm-robot: seed {seed} could not place the robot; trial seed {used}"
+                        );
+                    }
                     (report, "sim")
                 }
                 RobotKind::Bridge => {
@@ -279,19 +305,21 @@ fn run(cli: Cli) -> Result<()> {
             meta.insert("outcome".to_string(), report.outcome.label());
             meta.insert("robot".to_string(), robot_name.to_string());
             meta.insert("seed".to_string(), seed.to_string());
-            meta.insert("selection".to_string(), common.selection.mode().name().to_string());
+            meta.insert(
+                "selection".to_string(),
+                common.selection.mode().name().to_string(),
+            );
             episode_log.finish(meta)?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
-            Ok(())
+            out(&serde_json::to_string_pretty(&report)?)
         }
         Command::Inspect { file } => {
             let summary = read_back(&file)?;
             for (topic, count) in &summary.counts {
                 let schema = summary.schemas.get(topic).map(String::as_str).unwrap_or("");
-                println!("{topic:24} {schema:28} {count}");
+                out(&format!("{topic:24} {schema:28} {count}"))?;
             }
             for (key, value) in &summary.metadata {
-                println!("metadata {key} = {value}");
+                out(&format!("metadata {key} = {value}"))?;
             }
             Ok(())
         }
@@ -329,6 +357,11 @@ fn run_bridge(
         })),
         PolicyChoice::Scripted => bail!("the scripted policy needs the simulator's ground truth"),
     };
+    let goal_file =
+        goal.context("--robot bridge needs --goal IMAGE (a photo of the achieved goal)")?;
+    let goal = image::open(goal_file)
+        .with_context(|| format!("cannot read the goal image {}", goal_file.display()))?
+        .to_rgb8();
     let token = std::env::var(token_env)
         .with_context(|| format!("set the bridge token in ${token_env}"))?;
     let mut robot = BridgeRobot::connect(BridgeConfig {
@@ -345,10 +378,6 @@ fn run_bridge(
             arm.dof()
         );
     }
-    let goal_file = goal.context("--robot bridge needs --goal IMAGE (a photo of the achieved goal)")?;
-    let goal = image::open(goal_file)
-        .with_context(|| format!("cannot read the goal image {}", goal_file.display()))?
-        .to_rgb8();
     let guard = SafetyGuard::new(arm.clone(), SafetyLimits::for_arm(&arm));
     let executor = Executor::new(
         &mut robot,

@@ -207,6 +207,9 @@ mod tests {
         let pose = Pose::translation(0.1, 0.0, 0.5);
         let chunk = policy.predict(&image(), &image(), &pose).unwrap();
         let last = chunk.last().unwrap().translation.vector - pose.translation.vector;
-        assert!((last - Vector3::new(0.0, 0.1, 0.0)).norm() < 1e-12, "{last}");
+        assert!(
+            (last - Vector3::new(0.0, 0.1, 0.0)).norm() < 1e-12,
+            "{last}"
+        );
     }
 }

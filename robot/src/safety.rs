@@ -86,7 +86,9 @@ pub enum Refusal {
     RotationStep { step: f64, limit: f64 },
     #[error("IK failed: {reason}")]
     IkFailed { reason: String },
-    #[error("joint {joint} at {value:.4} rad lies outside [{lower:.4}, {upper:.4}] (limits less margin)")]
+    #[error(
+        "joint {joint} at {value:.4} rad lies outside [{lower:.4}, {upper:.4}] (limits less margin)"
+    )]
     JointLimit {
         joint: usize,
         value: f64,
@@ -285,7 +287,12 @@ impl SafetyGuard {
     /// clip: each step still goes through [`Self::plan_step`]).
     pub fn interpolate(&self, from: &Pose, to: &Pose) -> Vec<Pose> {
         let l = &self.limits;
-        self.interpolate_with(from, to, 0.9 * l.max_step_translation, 0.9 * l.max_step_rotation)
+        self.interpolate_with(
+            from,
+            to,
+            0.9 * l.max_step_translation,
+            0.9 * l.max_step_rotation,
+        )
     }
 
     /// [`Self::interpolate`] with explicit step lengths (each at most the limits).
@@ -343,20 +350,29 @@ mod tests {
         let q = g.arm.home.clone();
         let here = g.arm.tcp_pose(&q);
         let far = Pose::translation(0.0, 0.0, 0.2) * here;
-        assert!(matches!(g.plan_step(&q, &far), Err(Refusal::TranslationStep { .. })));
+        assert!(matches!(
+            g.plan_step(&q, &far),
+            Err(Refusal::TranslationStep { .. })
+        ));
         let outside = Pose::translation(5.0, 0.0, 0.0);
         assert!(matches!(
             g.plan_step(&q, &outside),
             Err(Refusal::OutsideWorkspace { .. })
         ));
         let nan = Pose::translation(f64::NAN, 0.0, 0.0);
-        assert!(matches!(g.plan_step(&q, &nan), Err(Refusal::NonFinite { .. })));
+        assert!(matches!(
+            g.plan_step(&q, &nan),
+            Err(Refusal::NonFinite { .. })
+        ));
         let turned = here
             * Pose::from_parts(
                 nalgebra::Translation3::identity(),
                 nalgebra::UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0),
             );
-        assert!(matches!(g.plan_step(&q, &turned), Err(Refusal::RotationStep { .. })));
+        assert!(matches!(
+            g.plan_step(&q, &turned),
+            Err(Refusal::RotationStep { .. })
+        ));
         let mut fast = q.clone();
         fast[0] += 0.5;
         assert!(matches!(

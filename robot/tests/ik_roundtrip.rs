@@ -32,7 +32,11 @@ fn round_trips(arm: &ArmModel, trials: usize, seed: u64) -> Stats {
             let reached = arm.tcp_pose(&solution.q);
             let dp = (reached.translation.vector - target.translation.vector).norm();
             let dr = reached.rotation.angle_to(&target.rotation);
-            assert!(arm.within_limits(&solution.q), "{}: solution outside limits", arm.name);
+            assert!(
+                arm.within_limits(&solution.q),
+                "{}: solution outside limits",
+                arm.name
+            );
             assert!(dp <= options.position_tolerance * 1.0001, "{dp}");
             assert!(dr <= options.rotation_tolerance * 1.0001, "{dr}");
             ok += 1;

@@ -151,7 +151,12 @@ impl ChunkPolicy for FuzzPolicy {
         "fuzz"
     }
 
-    fn predict(&self, _: &RgbImage, _: &RgbImage, current: &Pose) -> Result<Vec<Pose>, PolicyError> {
+    fn predict(
+        &self,
+        _: &RgbImage,
+        _: &RgbImage,
+        current: &Pose,
+    ) -> Result<Vec<Pose>, PolicyError> {
         let mut pose = *current;
         Ok(self
             .steps
@@ -164,7 +169,9 @@ impl ChunkPolicy for FuzzPolicy {
                     ),
                     Step::Absolute(t, q) => Pose::from_parts(
                         Translation3::from(Vector3::from(*t)),
-                        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3])),
+                        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                            q[0], q[1], q[2], q[3],
+                        )),
                     ),
                 };
                 pose
@@ -221,11 +228,7 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
         failure_persistence: None,
         ..Config::default()
     });
-    let strategy = (
-        0usize..2,
-        start(7),
-        proptest::collection::vec(step(), 10),
-    );
+    let strategy = (0usize..2, start(7), proptest::collection::vec(step(), 10));
     let result = runner.run(&strategy, |(which, (kind, fractions), steps)| {
         let arm = arms[which].clone();
         let limits = SafetyLimits::for_arm(&arm);
@@ -238,7 +241,13 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
                 0 => *home,
                 1 => j.lower + 0.05 + f * (j.upper - j.lower - 0.1),
                 // Just inside the margin at one end: small moves may cross it.
-                _ => if *f < 0.5 { j.lower + 0.0105 } else { j.upper - 0.0105 },
+                _ => {
+                    if *f < 0.5 {
+                        j.lower + 0.0105
+                    } else {
+                        j.upper - 0.0105
+                    }
+                }
             })
             .collect();
         let mut robot = RecordingRobot {
@@ -290,9 +299,16 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
     let totals = totals.into_inner();
     let commands = commands.into_inner();
     let violations = violations.into_inner();
-    println!("safety fuzz: {cases} chunks, {commands} commands sent, {} violations", violations.len());
+    println!(
+        "safety fuzz: {cases} chunks, {commands} commands sent, {} violations",
+        violations.len()
+    );
     println!("episode endings: {totals:?}");
-    assert!(violations.is_empty(), "first violations: {:?}", &violations[..violations.len().min(5)]);
+    assert!(
+        violations.is_empty(),
+        "first violations: {:?}",
+        &violations[..violations.len().min(5)]
+    );
     // The fuzz must exercise both sides: executed steps and every kind of refusal.
     assert!(commands > 10_000, "only {commands} commands were executed");
     // (Joint-limit refusals cannot arise here: the IK keeps its solutions inside a margin
@@ -305,6 +321,9 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
         "ik_failed",
         "velocity_limit",
     ] {
-        assert!(totals.get(kind).copied().unwrap_or(0) > 0, "no '{kind}' refusal in {totals:?}");
+        assert!(
+            totals.get(kind).copied().unwrap_or(0) > 0,
+            "no '{kind}' refusal in {totals:?}"
+        );
     }
 }

@@ -135,7 +135,12 @@ fn panel(img: &mut RgbImage, (x0, y0): (u32, u32), label: &str, series: &[Series
         if let [only] = pts.as_slice() {
             thick_line(img, *only, *only, s.color);
         }
-        let ly = top + 8 + 14 * k as u32;
+        // Losses fall toward the bottom, the L1 panel's baseline sits high: keep the legend clear.
+        let ly = if log {
+            top + 8
+        } else {
+            bottom - 12 - 14 * series.len() as u32
+        } + 14 * k as u32;
         for dx in 0..16 {
             for dy in 0..3 {
                 put(img, right as i64 - 150 + dx, ly as i64 + 2 + dy, s.color);

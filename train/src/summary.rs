@@ -124,15 +124,14 @@ impl fmt::Display for RunSummary {
                     v.baseline_rotation_rad.to_degrees()
                 )?;
                 let ratio = v.l1 / v.baseline_l1.max(1e-12);
-                let verdict = if ratio < 1.0 {
-                    "beats"
+                let verdict = if ratio < 0.9 {
+                    "beats the zero-motion baseline"
+                } else if ratio < 1.0 {
+                    "about level with the zero-motion baseline"
                 } else {
-                    "does NOT beat"
+                    "does NOT beat the zero-motion baseline"
                 };
-                writeln!(
-                    f,
-                    "    policy / baseline = {ratio:.3} ({verdict} the zero-motion baseline)"
-                )?;
+                writeln!(f, "    policy / baseline = {ratio:.3} ({verdict})")?;
             }
             None => writeln!(f, "  val L1    - (no validation clips)")?,
         }

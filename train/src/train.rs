@@ -381,7 +381,8 @@ pub(crate) struct Trainer {
 impl Session<'_> {
     fn fresh(&self) -> Result<Trainer, TrainError> {
         self.base.seed(self.config.seed);
-        let net = self.maybe_freeze(Net::new(&self.policy, &self.train_device).map_err(TrainError::Model)?);
+        let net = self
+            .maybe_freeze(Net::new(&self.policy, &self.train_device).map_err(TrainError::Model)?);
         let ema = match &net {
             Net::Diffusion(m) => Some(Ema::new(m, self.config.ema)),
             Net::Act(_) => None,
@@ -464,7 +465,11 @@ impl Session<'_> {
     }
 
     fn maybe_freeze(&self, net: Net) -> Net {
-        if self.frozen_backbone() { net.freeze_backbone() } else { net }
+        if self.frozen_backbone() {
+            net.freeze_backbone()
+        } else {
+            net
+        }
     }
 
     fn announce_model(&self, t: &Trainer) {
@@ -489,7 +494,11 @@ impl Session<'_> {
             &format!(
                 "model: {what}, {:.2} M parameters{}; {} epochs × {} steps, batch {}, lr {:.1e}, device {}",
                 t.net.as_ref().map_or(0, |n| n.num_params()) as f64 / 1e6,
-                if self.frozen_backbone() { " (ResNet trunk frozen: optim.backbone_lr = 0)" } else { "" },
+                if self.frozen_backbone() {
+                    " (ResNet trunk frozen: optim.backbone_lr = 0)"
+                } else {
+                    ""
+                },
                 c.epochs,
                 self.steps_per_epoch,
                 c.batch_size,
@@ -800,11 +809,18 @@ impl Session<'_> {
         let mut sums = L1Sums::default();
         std::thread::scope(|scope| {
             let plan = batches_of(&rows, self.config.batch_size);
-            let batches = loader::spawn(scope, &source, &self.config.augment, plan, self.config.loader.prefetch);
+            let batches = loader::spawn(
+                scope,
+                &source,
+                &self.config.augment,
+                plan,
+                self.config.loader.prefetch,
+            );
             for (i, host) in batches.into_iter().enumerate().filter(|(_, h)| h.len > 0) {
                 let batch = DeviceBatch::new(&host, self.shape, &self.base);
                 let mut rng = step_rng(seed ^ 0x7A11_DA7E, i as u64);
-                loss_sum += f64::from(net.loss(&batch, &mut rng).total.into_scalar::<f32>()) * host.len as f64;
+                loss_sum += f64::from(net.loss(&batch, &mut rng).total.into_scalar::<f32>())
+                    * host.len as f64;
                 loss_n += host.len;
                 let predicted = net.predict(&batch, seed ^ (i as u64).wrapping_mul(0x9E37_79B9));
                 accumulate_l1(&mut sums, &host, predicted, self.data, self.shape.chunk);

@@ -99,9 +99,9 @@ impl BridgeRobot {
             ServerMessage::Welcome { protocol, .. } => Err(RobotError::Protocol(format!(
                 "server speaks protocol {protocol}, this client {PROTOCOL_VERSION}"
             ))),
-            ServerMessage::Error { message, .. } => {
-                Err(RobotError::Connection(format!("handshake refused: {message}")))
-            }
+            ServerMessage::Error { message, .. } => Err(RobotError::Connection(format!(
+                "handshake refused: {message}"
+            ))),
             other => Err(RobotError::Protocol(format!(
                 "expected a welcome, got {other:?}"
             ))),
@@ -114,7 +114,8 @@ impl BridgeRobot {
     }
 
     fn send(&mut self, message: &ClientMessage) -> Result<(), RobotError> {
-        let mut line = serde_json::to_string(message).map_err(|e| RobotError::Protocol(e.to_string()))?;
+        let mut line =
+            serde_json::to_string(message).map_err(|e| RobotError::Protocol(e.to_string()))?;
         line.push('\n');
         self.writer
             .write_all(line.as_bytes())
@@ -131,11 +132,10 @@ impl BridgeRobot {
         let read = Read::take(&mut self.reader, MAX_LINE as u64).read_line(&mut line);
         match read {
             Ok(0) => Err(self.lose("the server closed the connection".into())),
-            Ok(_) if !line.ends_with('\n') => {
-                Err(self.lose("reply too long or cut off".into()))
+            Ok(_) if !line.ends_with('\n') => Err(self.lose("reply too long or cut off".into())),
+            Ok(_) => {
+                serde_json::from_str(&line).map_err(|e| self.lose(format!("malformed reply: {e}")))
             }
-            Ok(_) => serde_json::from_str(&line)
-                .map_err(|e| self.lose(format!("malformed reply: {e}"))),
             Err(e) => Err(self.lose(format!("no reply within {timeout:?}: {e}"))),
         }
     }
@@ -246,7 +246,11 @@ impl Robot for BridgeRobot {
     fn move_tcp(&mut self, t_b_tcp: &Pose, duration_s: f64) -> Result<RobotState, RobotError> {
         let tcp = WirePose::from_pose(t_b_tcp);
         let reply = self.request(
-            |id| ClientMessage::MoveTcp { id, tcp, duration_s },
+            |id| ClientMessage::MoveTcp {
+                id,
+                tcp,
+                duration_s,
+            },
             motion_time(duration_s),
         )?;
         self.expect_state(reply)
@@ -257,7 +261,10 @@ impl Robot for BridgeRobot {
             GripperCommand::Open => WireGripperCommand::Open,
             GripperCommand::Close => WireGripperCommand::Close,
         };
-        match self.request(|id| ClientMessage::Gripper { id, command }, Duration::from_secs(5))? {
+        match self.request(
+            |id| ClientMessage::Gripper { id, command },
+            Duration::from_secs(5),
+        )? {
             ServerMessage::Gripper { width, closed, .. } if width.is_finite() => {
                 Ok(GripperState { width, closed })
             }
@@ -280,11 +287,15 @@ impl Robot for BridgeRobot {
             return Err(self.lose(format!("expected a frame, got {}", kind(&reply))));
         };
         let camera = |m: String| RobotError::Camera(m);
-        let jpeg = STANDARD.decode(rgb_jpeg).map_err(|e| camera(format!("rgb: {e}")))?;
+        let jpeg = STANDARD
+            .decode(rgb_jpeg)
+            .map_err(|e| camera(format!("rgb: {e}")))?;
         let rgb = image::load_from_memory_with_format(&jpeg, image::ImageFormat::Jpeg)
             .map_err(|e| camera(format!("rgb: {e}")))?
             .to_rgb8();
-        let bytes = STANDARD.decode(depth).map_err(|e| camera(format!("depth: {e}")))?;
+        let bytes = STANDARD
+            .decode(depth)
+            .map_err(|e| camera(format!("depth: {e}")))?;
         let pixels = width as usize * height as usize;
         if rgb.dimensions() != (width, height) || bytes.len() != pixels * 4 {
             return Err(camera(format!(

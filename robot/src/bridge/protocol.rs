@@ -63,7 +63,11 @@ impl WirePose {
     pub fn to_pose(&self) -> Option<Pose> {
         let [w, x, y, z] = self.quaternion_wxyz;
         let q = Quaternion::new(w, x, y, z);
-        let finite = self.translation.iter().chain(&self.quaternion_wxyz).all(|v| v.is_finite());
+        let finite = self
+            .translation
+            .iter()
+            .chain(&self.quaternion_wxyz)
+            .all(|v| v.is_finite());
         (finite && (q.norm() - 1.0).abs() < 1e-3).then(|| {
             Pose::from_parts(
                 Translation3::from(Vector3::from(self.translation)),
@@ -84,13 +88,34 @@ pub enum WireGripperCommand {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ClientMessage {
-    Hello { protocol: u32, token: String },
-    GetState { id: u64 },
-    MoveJoints { id: u64, q: Vec<f64>, duration_s: f64 },
-    MoveTcp { id: u64, tcp: WirePose, duration_s: f64 },
-    Gripper { id: u64, command: WireGripperCommand },
-    Capture { id: u64 },
-    Stop { id: u64, reason: String },
+    Hello {
+        protocol: u32,
+        token: String,
+    },
+    GetState {
+        id: u64,
+    },
+    MoveJoints {
+        id: u64,
+        q: Vec<f64>,
+        duration_s: f64,
+    },
+    MoveTcp {
+        id: u64,
+        tcp: WirePose,
+        duration_s: f64,
+    },
+    Gripper {
+        id: u64,
+        command: WireGripperCommand,
+    },
+    Capture {
+        id: u64,
+    },
+    Stop {
+        id: u64,
+        reason: String,
+    },
 }
 
 /// Server → client.
@@ -160,7 +185,10 @@ mod tests {
             duration_s: 0.1,
         };
         let text = serde_json::to_string(&m).unwrap();
-        assert_eq!(text, r#"{"type":"move_joints","id":2,"q":[0.1,0.2],"duration_s":0.1}"#);
+        assert_eq!(
+            text,
+            r#"{"type":"move_joints","id":2,"q":[0.1,0.2],"duration_s":0.1}"#
+        );
         let reply: ServerMessage =
             serde_json::from_str(r#"{"type":"error","id":3,"message":"no"}"#).unwrap();
         assert_eq!(reply.id(), Some(3));

@@ -10,7 +10,9 @@ use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 use image::codecs::jpeg::JpegEncoder;
 
-use super::protocol::{ClientMessage, PROTOCOL_VERSION, ServerMessage, WireGripperCommand, WirePose};
+use super::protocol::{
+    ClientMessage, PROTOCOL_VERSION, ServerMessage, WireGripperCommand, WirePose,
+};
 use crate::frames::IntrinsicsSpec;
 use crate::robot::{GripperCommand, Robot, RobotError, RobotState};
 
@@ -61,7 +63,7 @@ fn serve(
         Err(e) => return broken(e),
     };
     let mut reader = BufReader::new(stream);
-    let mut reply = |writer: &mut TcpStream, m: &ServerMessage| -> Result<(), ServeEnd> {
+    let reply = |writer: &mut TcpStream, m: &ServerMessage| -> Result<(), ServeEnd> {
         let mut line = serde_json::to_string(m).map_err(|e| ServeEnd::Broken(e.to_string()))?;
         line.push('\n');
         writer.write_all(line.as_bytes()).map_err(broken)
@@ -89,7 +91,9 @@ fn serve(
         };
         if !handshake_done {
             match message {
-                ClientMessage::Hello { protocol, token: t } if protocol == PROTOCOL_VERSION && t == token => {
+                ClientMessage::Hello { protocol, token: t }
+                    if protocol == PROTOCOL_VERSION && t == token =>
+                {
                     handshake_done = true;
                     let welcome = ServerMessage::Welcome {
                         protocol: PROTOCOL_VERSION,
@@ -153,7 +157,11 @@ fn handle(robot: &mut dyn Robot, message: ClientMessage) -> ServerMessage {
         ClientMessage::MoveJoints { id, q, duration_s } => robot
             .move_joints(&q, duration_s)
             .map_or_else(|e| error(id, e), |s| state_message(id, s)),
-        ClientMessage::MoveTcp { id, tcp, duration_s } => match tcp.to_pose() {
+        ClientMessage::MoveTcp {
+            id,
+            tcp,
+            duration_s,
+        } => match tcp.to_pose() {
             Some(pose) => robot
                 .move_tcp(&pose, duration_s)
                 .map_or_else(|e| error(id, e), |s| state_message(id, s)),
@@ -176,10 +184,17 @@ fn handle(robot: &mut dyn Robot, message: ClientMessage) -> ServerMessage {
         ClientMessage::Capture { id } => match robot.capture() {
             Ok(frame) => {
                 let mut jpeg = Vec::new();
-                if let Err(e) = JpegEncoder::new_with_quality(&mut jpeg, 90).encode_image(&frame.rgb) {
+                if let Err(e) =
+                    JpegEncoder::new_with_quality(&mut jpeg, 90).encode_image(&frame.rgb)
+                {
                     return error(id, RobotError::Camera(e.to_string()));
                 }
-                let depth: Vec<u8> = frame.depth.data.iter().flat_map(|z| z.to_le_bytes()).collect();
+                let depth: Vec<u8> = frame
+                    .depth
+                    .data
+                    .iter()
+                    .flat_map(|z| z.to_le_bytes())
+                    .collect();
                 let k = frame.intrinsics;
                 ServerMessage::Frame {
                     id,

@@ -58,7 +58,11 @@ pub enum AffordanceError {
 /// Gives the pixel to make contact at.
 pub trait Affordance {
     fn name(&self) -> &str;
-    fn contact_pixel(&self, frame: &CameraFrame, task: &str) -> Result<Point2<f64>, AffordanceError>;
+    fn contact_pixel(
+        &self,
+        frame: &CameraFrame,
+        task: &str,
+    ) -> Result<Point2<f64>, AffordanceError>;
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -96,10 +100,11 @@ impl VrbJsonAffordance {
     }
 
     pub fn from_json_str(text: &str, file: &str) -> Result<Self, AffordanceError> {
-        let spec: VrbFile = serde_json::from_str(text).map_err(|source| AffordanceError::Parse {
-            file: file.to_string(),
-            source,
-        })?;
+        let spec: VrbFile =
+            serde_json::from_str(text).map_err(|source| AffordanceError::Parse {
+                file: file.to_string(),
+                source,
+            })?;
         let invalid = |field: &'static str, message: &str| AffordanceError::Invalid {
             file: file.to_string(),
             field,
@@ -111,7 +116,11 @@ impl VrbJsonAffordance {
         if spec.contact_points.is_empty() {
             return Err(invalid("contact_points", "is empty"));
         }
-        let all = spec.contact_points.iter().chain(&spec.post_contact).flatten();
+        let all = spec
+            .contact_points
+            .iter()
+            .chain(&spec.post_contact)
+            .flatten();
         if !all.clone().all(|v| v.is_finite()) {
             return Err(invalid("contact_points", "non-finite value"));
         }
@@ -122,7 +131,10 @@ impl VrbJsonAffordance {
         if let Some(crop) = spec.crop
             && (!crop.iter().all(|v| v.is_finite()) || crop[2] <= crop[0] || crop[3] <= crop[1])
         {
-            return Err(invalid("crop", "must be [x0, y0, x1, y1] with x1 > x0 and y1 > y0"));
+            return Err(invalid(
+                "crop",
+                "must be [x0, y0, x1, y1] with x1 > x0 and y1 > y0",
+            ));
         }
         let n = spec.contact_points.len() as f64;
         let sum = spec
@@ -143,7 +155,11 @@ impl Affordance for VrbJsonAffordance {
         "vrb-json"
     }
 
-    fn contact_pixel(&self, frame: &CameraFrame, _task: &str) -> Result<Point2<f64>, AffordanceError> {
+    fn contact_pixel(
+        &self,
+        frame: &CameraFrame,
+        _task: &str,
+    ) -> Result<Point2<f64>, AffordanceError> {
         let sx = f64::from(frame.intrinsics.width) / f64::from(self.image_size[0]);
         let sy = f64::from(frame.intrinsics.height) / f64::from(self.image_size[1]);
         let p = Point2::new(self.contact.x * sx, self.contact.y * sy);
@@ -167,7 +183,11 @@ impl Affordance for HandleLabelAffordance {
         "handle-label"
     }
 
-    fn contact_pixel(&self, frame: &CameraFrame, _task: &str) -> Result<Point2<f64>, AffordanceError> {
+    fn contact_pixel(
+        &self,
+        frame: &CameraFrame,
+        _task: &str,
+    ) -> Result<Point2<f64>, AffordanceError> {
         let labels = frame.labels.as_ref().ok_or_else(|| {
             AffordanceError::NotFound("this camera has no label map (sim only)".into())
         })?;
@@ -207,14 +227,21 @@ impl Affordance for HandleLabelAffordance {
     }
 }
 
-/// Lifts a pixel to a camera-frame point with the median valid depth in a window of
-/// `2·radius + 1` pixels around it.
+/// Lifts a pixel to a camera-frame point with its own depth, or, where it has none, the median
+/// valid depth in a window of `2·radius + 1` pixels around it. (A window median alone would
+/// put a contact on a thin handle onto the surface behind it.)
 pub fn lift_pixel(
     frame: &CameraFrame,
     pixel: &Point2<f64>,
     radius: u32,
 ) -> Result<Point3<f64>, AffordanceError> {
     let (px, py) = (pixel.x.floor() as i64, pixel.y.floor() as i64);
+    if px >= 0
+        && py >= 0
+        && let Some(z) = frame.depth.get(px as u32, py as u32)
+    {
+        return Ok(frame.intrinsics.unproject(pixel, f64::from(z)));
+    }
     let r = i64::from(radius);
     let mut depths: Vec<f32> = Vec::new();
     for y in (py - r)..=(py + r) {
@@ -251,9 +278,15 @@ mod tests {
     #[test]
     fn bad_vrb_files_name_the_field() {
         let empty = r#"{"image_size": [10, 10], "contact_points": []}"#;
-        let err = VrbJsonAffordance::from_json_str(empty, "v.json").unwrap_err().to_string();
-        assert!(err.contains("contact_points") && err.contains("v.json"), "{err}");
-        let crop = r#"{"image_size": [10, 10], "crop": [5, 5, 1, 1], "contact_points": [[0.5, 0.5]]}"#;
+        let err = VrbJsonAffordance::from_json_str(empty, "v.json")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("contact_points") && err.contains("v.json"),
+            "{err}"
+        );
+        let crop =
+            r#"{"image_size": [10, 10], "crop": [5, 5, 1, 1], "contact_points": [[0.5, 0.5]]}"#;
         assert!(VrbJsonAffordance::from_json_str(crop, "v.json").is_err());
     }
 }

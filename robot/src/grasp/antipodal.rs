@@ -13,7 +13,7 @@
 //!    would slip: the grasp is refused. A side whose surface faces away from the camera is
 //!    unseen (single view): it is assumed antipodal at half score. At least one side must be
 //!    seen and inside its cone; and the jaws must close across the held segment (its principal
-//!    direction at most 60° from the fingers' breadth), not along it;
+//!    direction, over a slab 2.5× the fingers' breadth, at most 60° from the breadth axis);
 //! 5. **collision**: no cloud point may lie inside either finger or the palm (parry
 //!    point-in-cuboid tests on the boxes of [`GripperGeometry`]).
 //!
@@ -22,14 +22,14 @@
 
 use nalgebra::{Matrix3, Point3, Rotation3, Unit, UnitQuaternion, Vector3};
 use parry3d_f64::query::PointQuery;
-use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use zm_datasets::pose::Pose;
 
 use super::cloud::SceneCloud;
 use super::{GraspCandidate, GraspOrigin, GraspSource, GraspSourceError};
-use crate::gripper::GripperGeometry;
+use crate::gripper::{GripperGeometry, TcpBox};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AntipodalParams {
@@ -96,7 +96,10 @@ impl AntipodalSampler {
         if near.len() < 4 {
             return None;
         }
-        let mean = near.iter().map(|&i| cloud.points[i].coords).sum::<Vector3<f64>>()
+        let mean = near
+            .iter()
+            .map(|&i| cloud.points[i].coords)
+            .sum::<Vector3<f64>>()
             / near.len() as f64;
         let mut cov = Matrix3::zeros();
         for &i in &near {
@@ -125,25 +128,36 @@ impl AntipodalSampler {
         if facing { Side::Slips } else { Side::Unseen }
     }
 
-    /// Evaluates the grasp with TCP at `tcp` and rotation `rotation` (camera frame).
+    /// How far from the TCP any part of the open gripper reaches.
+    fn reach(&self) -> f64 {
+        let g = &self.gripper;
+        (g.finger_length + g.palm_depth + g.tip)
+            .hypot(g.max_width / 2.0 + g.finger_thickness)
+            .hypot(g.palm_breadth / 2.0)
+    }
+
+    /// Evaluates the grasp at `seed_point` pushed `depth` along the approach, with rotation
+    /// `rotation` (camera frame). `near` are the cloud points around the seed and `local` their
+    /// coordinates in the rotated frame at the seed (so the TCP frame is `local − depth·z`).
+    #[allow(clippy::too_many_arguments)]
     fn evaluate(
         &self,
         cloud: &SceneCloud,
-        tcp: &Point3<f64>,
+        near: &[usize],
+        local_at_seed: &[Point3<f64>],
+        seed_point: &Point3<f64>,
         rotation: &UnitQuaternion<f64>,
+        depth: f64,
     ) -> Option<GraspCandidate> {
         let g = &self.gripper;
-        let reach = (g.finger_length + g.palm_depth + g.tip)
-            .hypot(g.max_width / 2.0 + g.finger_thickness)
-            .hypot(g.palm_breadth / 2.0);
-        let near = cloud.within(tcp, reach);
-        let t_c_tcp = Pose::from_parts((*tcp).into(), *rotation);
-        let local: Vec<Point3<f64>> = near
+        let local: Vec<Point3<f64>> = local_at_seed
             .iter()
-            .map(|&i| t_c_tcp.inverse_transform_point(&cloud.points[i]))
+            .map(|p| Point3::new(p.x, p.y, p.z - depth))
             .collect();
         let open = g.closing_region(g.max_width);
-        let between: Vec<usize> = (0..near.len()).filter(|&k| open.contains(&local[k])).collect();
+        let between: Vec<usize> = (0..near.len())
+            .filter(|&k| inside(&open, &local[k]))
+            .collect();
         if between.len() < self.params.min_points {
             return None;
         }
@@ -154,39 +168,50 @@ impl AntipodalSampler {
         if width > g.max_width {
             return None;
         }
-        // The jaws must close across the held segment, not along it.
-        let held: Vec<Point3<f64>> = between.iter().map(|&k| local[k]).collect();
+        // The jaws must close across the held segment, not along it: the segment's direction,
+        // seen over a slab 2.5× the fingers' breadth (the fingers' own breadth is too short to
+        // tell a bar's length from its thickness), must lie near the fingers' breadth axis.
+        let slab = TcpBox {
+            half_extents: Vector3::new(
+                2.5 * open.half_extents.x,
+                open.half_extents.y,
+                open.half_extents.z,
+            ),
+            ..open
+        };
+        let held: Vec<Point3<f64>> = local.iter().filter(|p| inside(&slab, p)).copied().collect();
         let across = principal_axis(&held).map_or(0.0, |e| e.y.abs());
         if across > 0.5 {
             return None;
         }
         let shift = (hi + lo) / 2.0;
-        let centred = Pose::from_parts(
-            (t_c_tcp * Point3::new(0.0, shift, 0.0)).into(),
-            *rotation,
-        );
         let y_axis = rotation * Vector3::y();
+        let approach = rotation * Vector3::z();
+        let centre = seed_point + approach * depth + y_axis * shift;
         let band = 0.003;
-        let upper: Vec<usize> = between
-            .iter()
-            .filter(|&&k| local[k].y >= hi - band)
-            .map(|&k| near[k])
-            .collect();
-        let lower: Vec<usize> = between
-            .iter()
-            .filter(|&&k| local[k].y <= lo + band)
-            .map(|&k| near[k])
-            .collect();
+        let contacts = |upper: bool| -> Vec<usize> {
+            between
+                .iter()
+                .filter(|&&k| {
+                    if upper {
+                        local[k].y >= hi - band
+                    } else {
+                        local[k].y <= lo + band
+                    }
+                })
+                .map(|&k| near[k])
+                .collect()
+        };
         let sides = [
-            self.side(cloud, &upper, &y_axis),
-            self.side(cloud, &lower, &-y_axis),
+            self.side(cloud, &contacts(true), &y_axis),
+            self.side(cloud, &contacts(false), &-y_axis),
         ];
         if sides.iter().any(|s| matches!(s, Side::Slips))
             || !sides.iter().any(|s| matches!(s, Side::InCone))
         {
             return None;
         }
-        if self.collides(cloud, &near, &centred, width) {
+        if self.collides(&local, shift, width) {
             return None;
         }
         let side_score: f64 = sides
@@ -197,20 +222,22 @@ impl AntipodalSampler {
         let fill = (between.len() as f64 / 30.0).min(1.0);
         let narrow = 1.0 - 0.5 * width / g.max_width;
         Some(GraspCandidate {
-            t_c_tcp: centred,
+            t_c_tcp: Pose::from_parts(centre.into(), *rotation),
             width,
             score: side_score * fill * narrow * (1.0 - across),
             origin: GraspOrigin::Antipodal,
         })
     }
 
-    /// Whether any cloud point lies inside a finger (at `width`) or the palm.
-    fn collides(&self, cloud: &SceneCloud, near: &[usize], t_c_tcp: &Pose, width: f64) -> bool {
+    /// Whether any point (TCP-frame coordinates before centring by `shift` along y) lies inside
+    /// a finger at opening `width` or the palm: parry's point-in-cuboid test on each box.
+    fn collides(&self, local: &[Point3<f64>], shift: f64, width: f64) -> bool {
         self.gripper.collision_boxes(width).iter().any(|b| {
-            let pose = t_c_tcp * b.t_tcp_box;
             let cuboid = b.cuboid();
-            near.iter()
-                .any(|&i| cuboid.contains_point(&pose, &cloud.points[i]))
+            let centre = b.t_tcp_box.translation.vector + Vector3::new(0.0, shift, 0.0);
+            local
+                .iter()
+                .any(|p| cuboid.contains_local_point(&(p - centre)))
         })
     }
 
@@ -223,6 +250,8 @@ impl AntipodalSampler {
         let Some(along) = self.principal_direction(cloud, &p, &approach) else {
             return Vec::new();
         };
+        let deepest = self.params.depths.iter().cloned().fold(0.0, f64::max);
+        let near = cloud.within(&p, self.reach() + deepest);
         let base_closing = approach.cross(&along);
         let axis = Unit::new_normalize(approach);
         let mut out = Vec::new();
@@ -230,18 +259,29 @@ impl AntipodalSampler {
             let roll = std::f64::consts::PI * r as f64 / self.params.rolls.max(1) as f64;
             let closing = Rotation3::from_axis_angle(&axis, roll) * base_closing;
             let x = closing.cross(&approach);
-            let rotation = UnitQuaternion::from_rotation_matrix(
-                &Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, closing, approach])),
-            );
+            let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                Matrix3::from_columns(&[x, closing, approach]),
+            ));
+            let inverse = rotation.inverse();
+            let local: Vec<Point3<f64>> = near
+                .iter()
+                .map(|&i| Point3::from(inverse * (cloud.points[i] - p)))
+                .collect();
             for depth in self.params.depths {
-                let tcp = p + approach * depth;
-                if let Some(c) = self.evaluate(cloud, &tcp, &rotation) {
+                if let Some(c) = self.evaluate(cloud, &near, &local, &p, &rotation, depth) {
                     out.push(c);
                 }
             }
         }
         out
     }
+}
+
+/// Whether a TCP-frame point lies in an axis-aligned TCP box (all gripper boxes are).
+fn inside(b: &TcpBox, p: &Point3<f64>) -> bool {
+    let c = b.t_tcp_box.translation.vector;
+    let h = b.half_extents;
+    (p.x - c.x).abs() <= h.x && (p.y - c.y).abs() <= h.y && (p.z - c.z).abs() <= h.z
 }
 
 /// The unit direction of largest spread of `points`.
@@ -364,7 +404,10 @@ mod tests {
         assert!(closing.x.abs() < 0.3, "closing along the bar: {closing}");
         assert!(best.width < 0.04 && best.width > 0.012, "{}", best.width);
         let centre = best.t_c_tcp.translation.vector;
-        assert!(centre.y.abs() < 0.006 && (centre.z - 0.5).abs() < 0.012, "{centre}");
+        assert!(
+            centre.y.abs() < 0.006 && (centre.z - 0.5).abs() < 0.012,
+            "{centre}"
+        );
     }
 
     #[test]
@@ -372,7 +415,11 @@ mod tests {
         let (mut points, mut normals) = (Vec::new(), Vec::new());
         for i in 0..60 {
             for j in 0..60 {
-                points.push(Point3::new(-0.12 + 0.004 * i as f64, -0.12 + 0.004 * j as f64, 0.6));
+                points.push(Point3::new(
+                    -0.12 + 0.004 * i as f64,
+                    -0.12 + 0.004 * j as f64,
+                    0.6,
+                ));
                 normals.push(Some(Vector3::new(0.0, 0.0, -1.0)));
             }
         }

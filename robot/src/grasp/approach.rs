@@ -21,7 +21,9 @@ pub struct SceneCollider {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ApproachError {
-    #[error("the {segment} path hits the scene with the gripper's {part} at {fraction:.2} of the way")]
+    #[error(
+        "the {segment} path hits the scene with the gripper's {part} at {fraction:.2} of the way"
+    )]
     Collision {
         segment: &'static str,
         part: &'static str,
@@ -48,7 +50,10 @@ impl SceneCollider {
         exclude: &dyn Fn(&Point3<f64>) -> bool,
     ) -> Result<SceneCollider, ApproachError> {
         let s = stride.max(1);
-        let (w, h) = (frame.depth.width.div_ceil(s), frame.depth.height.div_ceil(s));
+        let (w, h) = (
+            frame.depth.width.div_ceil(s),
+            frame.depth.height.div_ceil(s),
+        );
         let mut index = vec![u32::MAX; (w * h) as usize];
         let mut depth = vec![0.0f64; (w * h) as usize];
         let mut vertices = Vec::new();

@@ -191,7 +191,10 @@ mod tests {
             assert!((n - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9);
         }
         let near = cloud.within(&Point3::new(0.0, 0.0, 1.0), 0.05);
-        assert!(near.iter().all(|&i| (cloud.points[i] - Point3::new(0.0, 0.0, 1.0)).norm() <= 0.05));
+        assert!(
+            near.iter()
+                .all(|&i| (cloud.points[i] - Point3::new(0.0, 0.0, 1.0)).norm() <= 0.05)
+        );
         // Pixels are 2.5 cm apart at 1 m: a 5 cm ball holds about π·2² ≈ 12 of them.
         assert!((9..=16).contains(&near.len()), "{}", near.len());
     }

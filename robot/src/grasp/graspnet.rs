@@ -103,7 +103,11 @@ impl GraspGroupSource {
                 .into_vec::<f32>()
                 .map(|v| v.into_iter().map(f64::from).collect()),
             (TypeChar::Float, 8) => npy.into_vec::<f64>(),
-            _ => return Err(format(format!("unsupported dtype {type_str} (want f4 or f8)"))),
+            _ => {
+                return Err(format(format!(
+                    "unsupported dtype {type_str} (want f4 or f8)"
+                )));
+            }
         }
         .map_err(|e| format(format!("cannot read the data: {e}")))?;
         let candidates = values
@@ -188,7 +192,10 @@ mod tests {
         r[1] = 0.04;
         r[2] = 0.02;
         r[3] = 0.02;
-        for (k, v) in [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0].iter().enumerate() {
+        for (k, v) in [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+            .iter()
+            .enumerate()
+        {
             r[4 + k] = *v;
         }
         r[13..16].copy_from_slice(&t);

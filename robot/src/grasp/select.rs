@@ -64,8 +64,12 @@ pub fn select_grasp(
 
 /// A parallel gripper is symmetric under a half turn about its approach axis: of the two
 /// equivalent poses of `grasp`, the one closer to `reference` (so the wrist turns less).
-pub fn closest_equivalent(grasp: &GraspCandidate, reference: &UnitQuaternion<f64>) -> GraspCandidate {
-    let half_turn = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), std::f64::consts::PI);
+pub fn closest_equivalent(
+    grasp: &GraspCandidate,
+    reference: &UnitQuaternion<f64>,
+) -> GraspCandidate {
+    let half_turn =
+        UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), std::f64::consts::PI);
     let flipped = grasp.t_c_tcp.rotation * half_turn;
     if flipped.angle_to(reference) < grasp.t_c_tcp.rotation.angle_to(reference) {
         GraspCandidate {
@@ -95,12 +99,19 @@ mod tests {
         let cands = [at(0.0, 0.5), at(0.02, 0.7), at(0.3, 0.99)];
         let contact = Point3::new(0.0, 0.0, 0.5);
         let id = UnitQuaternion::identity();
-        let paper = select_grasp(SelectionMode::paper(), &cands, Some(&contact), &id, 0.08).unwrap();
+        let paper =
+            select_grasp(SelectionMode::paper(), &cands, Some(&contact), &id, 0.08).unwrap();
         assert_eq!(paper.score, 0.7);
         let score = select_grasp(SelectionMode::ScoreOnly, &cands, None, &id, 0.08).unwrap();
         assert_eq!(score.score, 0.99);
-        let point =
-            select_grasp(SelectionMode::AffordancePointOnly, &[], Some(&contact), &id, 0.08).unwrap();
+        let point = select_grasp(
+            SelectionMode::AffordancePointOnly,
+            &[],
+            Some(&contact),
+            &id,
+            0.08,
+        )
+        .unwrap();
         assert_eq!(point.origin, GraspOrigin::AffordancePoint);
         let far = Point3::new(1.0, 0.0, 0.5);
         assert!(select_grasp(SelectionMode::paper(), &cands, Some(&far), &id, 0.08).is_none());

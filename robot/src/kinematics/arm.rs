@@ -30,7 +30,10 @@ impl PoseSpec {
     }
 
     fn is_finite(&self) -> bool {
-        self.translation.iter().chain(&self.rpy).all(|v| v.is_finite())
+        self.translation
+            .iter()
+            .chain(&self.rpy)
+            .all(|v| v.is_finite())
     }
 }
 
@@ -111,7 +114,9 @@ pub enum ArmError {
         field: String,
         message: String,
     },
-    #[error("unknown built-in arm '{0}' (built in: franka_panda, widowx_250s; or give a .json file)")]
+    #[error(
+        "unknown built-in arm '{0}' (built in: franka_panda, widowx_250s; or give a .json file)"
+    )]
     UnknownBuiltin(String),
 }
 
@@ -219,10 +224,11 @@ fn validate(spec: &ArmFile, file: &str) -> Result<(), ArmError> {
     }
     let chain_joints = match &spec.chain {
         ChainSpec::ModifiedDh { links, flange } => {
-            let all_finite = links
-                .iter()
-                .chain(std::iter::once(flange))
-                .all(|l| [l.a, l.d, l.alpha, l.theta_offset].iter().all(|v| v.is_finite()));
+            let all_finite = links.iter().chain(std::iter::once(flange)).all(|l| {
+                [l.a, l.d, l.alpha, l.theta_offset]
+                    .iter()
+                    .all(|v| v.is_finite())
+            });
             if !all_finite {
                 return Err(invalid("chain.links", "non-finite DH parameter".into()));
             }
@@ -236,7 +242,10 @@ fn validate(spec: &ArmFile, file: &str) -> Result<(), ArmError> {
                 let omega = Vector3::from(s.omega);
                 let v = Vector3::from(s.v);
                 if !omega.iter().chain(v.iter()).all(|x| x.is_finite()) {
-                    return Err(invalid(&format!("chain.screws[{i}]"), "non-finite value".into()));
+                    return Err(invalid(
+                        &format!("chain.screws[{i}]"),
+                        "non-finite value".into(),
+                    ));
                 }
                 if (omega.norm() - 1.0).abs() > 1e-6 {
                     return Err(invalid(
@@ -265,7 +274,10 @@ fn validate(spec: &ArmFile, file: &str) -> Result<(), ArmError> {
         if !ok {
             return Err(invalid(
                 &format!("joints[{i}]"),
-                format!("limits [{}, {}] are not a finite, increasing range", j.lower, j.upper),
+                format!(
+                    "limits [{}, {}] are not a finite, increasing range",
+                    j.lower, j.upper
+                ),
             ));
         }
         if !(j.max_velocity.is_finite() && j.max_velocity > 0.0) {

@@ -155,9 +155,21 @@ mod tests {
         // libfranka's O_T_EE in the ready pose: (0.30689, 0, 0.48688), gripper pointing down,
         // hand x along base x.
         let arm = ArmModel::franka_panda();
-        let q = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
+        let q = [
+            0.0,
+            -FRAC_PI_4,
+            0.0,
+            -3.0 * FRAC_PI_4,
+            0.0,
+            FRAC_PI_2,
+            FRAC_PI_4,
+        ];
         let tcp = arm.tcp_pose(&q);
-        assert_close(tcp.translation.vector, Vector3::new(0.30689, 0.0, 0.48688), 1e-4);
+        assert_close(
+            tcp.translation.vector,
+            Vector3::new(0.30689, 0.0, 0.48688),
+            1e-4,
+        );
         assert_close(tcp.rotation * Vector3::z(), -Vector3::z(), 1e-9);
         assert_close(tcp.rotation * Vector3::x(), Vector3::x(), 1e-9);
     }
@@ -180,8 +192,14 @@ mod tests {
     #[test]
     fn widowx_waist_turns_the_arm_about_z() {
         let arm = ArmModel::widowx_250s();
-        let p = arm.forward(&[FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0]).t_base_flange;
-        assert_close(p.translation.vector, Vector3::new(0.0, 0.458325, 0.36065), 1e-9);
+        let p = arm
+            .forward(&[FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .t_base_flange;
+        assert_close(
+            p.translation.vector,
+            Vector3::new(0.0, 0.458325, 0.36065),
+            1e-9,
+        );
     }
 
     #[test]
@@ -198,8 +216,16 @@ mod tests {
                 let dp = (th.translation.vector - fk.t_base_tcp.translation.vector) / h;
                 let dr = (th.rotation * fk.t_base_tcp.rotation.inverse()).scaled_axis() / h;
                 for r in 0..3 {
-                    assert!((j[(r, i)] - dp[r]).abs() < 1e-5, "{} linear col {i}", arm.name);
-                    assert!((j[(r + 3, i)] - dr[r]).abs() < 1e-5, "{} angular col {i}", arm.name);
+                    assert!(
+                        (j[(r, i)] - dp[r]).abs() < 1e-5,
+                        "{} linear col {i}",
+                        arm.name
+                    );
+                    assert!(
+                        (j[(r + 3, i)] - dr[r]).abs() < 1e-5,
+                        "{} angular col {i}",
+                        arm.name
+                    );
                 }
             }
         }

@@ -47,11 +47,13 @@ impl IkOptions {
     }
 
     /// For tracking a small motion from the current configuration: no restarts, so the
-    /// solution stays on the current branch and never jumps.
+    /// solution stays on the current branch and never jumps, and only a gentle pull towards
+    /// mid-range, so the redundant joints drift slowly instead of swinging in one step.
     pub fn tracking() -> Self {
         Self {
             restarts: 0,
             max_iterations: 150,
+            centering: 0.002,
             ..Self::global()
         }
     }

@@ -268,7 +268,11 @@ pub fn read_back(path: &Path) -> Result<LogSummary, LogError> {
     let index = mcap::Summary::read(&bytes)
         .map_err(|e| fail(e.to_string()))?
         .ok_or_else(|| fail("no summary section".into()))?;
-    for entry in index.metadata_indexes.iter().filter(|m| m.name == "episode") {
+    for entry in index
+        .metadata_indexes
+        .iter()
+        .filter(|m| m.name == "episode")
+    {
         let record = mcap::read::metadata(&bytes, entry).map_err(|e| fail(e.to_string()))?;
         summary.metadata.extend(record.metadata);
     }

@@ -47,7 +47,11 @@ pub fn compressed_image(ns: u64, frame_id: &str, jpeg: &[u8]) -> Value {
 pub fn depth_image(ns: u64, frame_id: &str, depth: &DepthImage) -> Value {
     let mut bytes = Vec::with_capacity(depth.data.len() * 4);
     for z in &depth.data {
-        let v = if z.is_finite() && *z > 0.0 { *z } else { f32::NAN };
+        let v = if z.is_finite() && *z > 0.0 {
+            *z
+        } else {
+            f32::NAN
+        };
         bytes.extend_from_slice(&v.to_le_bytes());
     }
     json!({

@@ -92,11 +92,7 @@ fn try_placement<R: Rng + ?Sized>(
     let target = Point3::from(reference + Vector3::new(0.0, 0.03, 0.0));
     let r_wc = look_at(&eye, &target, rng.random_range(-0.05..0.05));
     let t_cw = Pose::from_parts(Translation3::from(eye.coords), r_wc).inverse();
-    Some(Placement {
-        t_wb,
-        t_cw,
-        home_q,
-    })
+    Some(Placement { t_wb, t_cw, home_q })
 }
 
 /// The configuration grasping the handle at the task's start, provided that one of the nominal
@@ -114,7 +110,7 @@ fn reachable_grasp<R: Rng + ?Sized>(
         let grasp_at = |q: f64| {
             t_bw * part.handle_pose(q) * Pose::from_parts(Translation3::identity(), rotation)
         };
-        let Ok(first) = arm.inverse(&grasp_at(task.q_start), &arm.home, &IkOptions::global(), rng)
+        let Ok(first) = arm.inverse(&grasp_at(task.q_start), &arm.home, &placement_ik(), rng)
         else {
             continue;
         };
@@ -139,6 +135,16 @@ fn reachable_grasp<R: Rng + ?Sized>(
         }
     }
     None
+}
+
+/// Placement is rejection sampling: a placement whose IK needs many restarts is cheaper to
+/// redraw than to solve.
+fn placement_ik() -> IkOptions {
+    IkOptions {
+        restarts: 3,
+        max_iterations: 200,
+        ..IkOptions::global()
+    }
 }
 
 /// Planned configurations keep this far from the joint limits (radians), so the executor's
@@ -175,7 +181,7 @@ fn home_configuration<R: Rng + ?Sized>(
         Translation3::from(grasp.translation.vector + front * 0.22 + up * 0.06),
         grasp.rotation * turn,
     );
-    arm.inverse(&home, grasp_q, &IkOptions::global(), rng)
+    arm.inverse(&home, grasp_q, &placement_ik(), rng)
         .ok()
         .map(|s| s.q)
         .filter(|q| comfortably_inside(arm, q, COMFORT))

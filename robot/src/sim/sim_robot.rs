@@ -13,6 +13,7 @@ use zm_datasets::pose::Pose;
 use zm_datasets::render::{self, Mesh};
 use zm_datasets::scene::{ArticulatedPart, Kitchen, KitchenConfig, KitchenState, PartKind};
 use zm_datasets::synth::SynthSkill;
+use zm_datasets::synth::frame_render::camera_effects;
 
 use super::hold::Hold;
 use super::placement::{Placement, random_placement};
@@ -130,13 +131,14 @@ impl SimRobot {
         state.set(part, task.q_start);
         let mut goal_state = state.clone();
         goal_state.set(part, task.q_goal);
-        let goal_image = render::render(
+        let mut goal_image = render::render(
             &[&kitchen.mesh(&goal_state)],
             &kitchen.lighting,
             &intrinsics,
             &placement.t_cw,
         )
         .rgb;
+        camera_effects(&mut goal_image, 1.0, seed);
         Ok(SimRobot {
             q: placement.home_q.clone(),
             gripper_width: config.gripper.max_width,
@@ -275,7 +277,7 @@ impl SimRobot {
             // Pulled too hard against the joint: the fingers slide off the handle.
             self.hold = None;
             self.slips += 1;
-            self.gripper_width = 0.0;
+            self.gripper_width = self.config.arm.gripper_width[0];
             self.q = q_commanded;
             return;
         }
@@ -313,7 +315,12 @@ impl SimRobot {
             let handle = part.handle;
             let pose = t_tcp_world * part.handle_pose(self.state.position(i));
             let along = pose.rotation * nalgebra::Vector3::x();
-            if along.y.abs() > 0.7 || handle.thickness + 0.002 > self.gripper_width {
+            // Too thick to enter the open jaws, or thinner than the jaws can close on.
+            let min_width = self.config.arm.gripper_width[0];
+            if along.y.abs() > 0.7
+                || handle.thickness + 0.002 > self.gripper_width
+                || handle.thickness < min_width
+            {
                 return None;
             }
             let half = handle.length / 2.0 - 2.0 * handle.thickness;
@@ -392,14 +399,15 @@ impl Robot for SimRobot {
                 self.gripper_closed = true;
                 match self.handle_between_fingers() {
                     Some((part, thickness)) => {
-                        let handle = self.kitchen.parts[part].handle_pose(self.state.position(part));
+                        let handle =
+                            self.kitchen.parts[part].handle_pose(self.state.position(part));
                         self.hold = Some(Hold {
                             part,
                             t_handle_tcp: handle.inverse() * self.t_world_tcp(),
                         });
                         self.gripper_width = thickness;
                     }
-                    None => self.gripper_width = 0.0,
+                    None => self.gripper_width = self.config.arm.gripper_width[0],
                 }
             }
         }
@@ -415,9 +423,12 @@ impl Robot for SimRobot {
             &self.intrinsics,
             &self.placement.t_cw,
         );
+        // The synthetic training videos went through the same sensor model.
+        let mut rgb = frame.rgb;
+        camera_effects(&mut rgb, 1.0, self.time_ns);
         Ok(CameraFrame {
             depth: DepthImage::from_depth_map(&frame.depth),
-            rgb: frame.rgb,
+            rgb,
             intrinsics: frame.camera,
             labels: Some(frame.labels),
             time_ns: self.time_ns,
@@ -471,7 +482,14 @@ mod tests {
         let grasp = t_bw
             * sim.part().handle_pose(sim.task().q_start)
             * Pose::from_parts(Translation3::identity(), rotation);
-        sim.move_tcp(&grasp, 1.0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let q_now = sim.state().unwrap().q;
+        let q_grasp = sim
+            .arm()
+            .inverse(&grasp, &q_now, &IkOptions::global(), &mut rng)
+            .expect("the placement made the grasp reachable")
+            .q;
+        sim.move_joints(&q_grasp, 1.0).unwrap();
         sim.gripper(GripperCommand::Close).unwrap();
         assert_eq!(sim.held_part(), Some(sim.task().part));
         // Pull 25 cm out along the front normal (world +y) in 1 cm steps.
@@ -485,7 +503,10 @@ mod tests {
             sim.move_tcp(&target, 0.1).unwrap();
         }
         let progress = sim.task_progress().unwrap();
-        assert!(progress.joint_position > sim.task().q_start + 0.2, "{progress:?}");
+        assert!(
+            progress.joint_position > sim.task().q_start + 0.2,
+            "{progress:?}"
+        );
         assert!(progress.holding_target);
         assert_eq!(progress.resisted_steps, 0);
     }

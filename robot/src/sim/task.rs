@@ -96,7 +96,11 @@ impl SimTask {
 
     /// +1 when the skill opens, −1 when it closes.
     pub fn direction(&self) -> f64 {
-        if self.q_goal >= self.q_start { 1.0 } else { -1.0 }
+        if self.q_goal >= self.q_start {
+            1.0
+        } else {
+            -1.0
+        }
     }
 }
 
@@ -106,9 +110,18 @@ mod tests {
 
     #[test]
     fn tasks_parse_from_text_and_skill_names() {
-        assert_eq!(skill_from_task("open drawer").unwrap(), SynthSkill::SlideOpening);
-        assert_eq!(skill_from_task("Close the cupboard door").unwrap(), SynthSkill::HingeClosing);
-        assert_eq!(skill_from_task("hinge_opening").unwrap(), SynthSkill::HingeOpening);
+        assert_eq!(
+            skill_from_task("open drawer").unwrap(),
+            SynthSkill::SlideOpening
+        );
+        assert_eq!(
+            skill_from_task("Close the cupboard door").unwrap(),
+            SynthSkill::HingeClosing
+        );
+        assert_eq!(
+            skill_from_task("hinge_opening").unwrap(),
+            SynthSkill::HingeOpening
+        );
         assert!(skill_from_task("pour water").is_err());
         assert!(skill_from_task("open and close drawer").is_err());
     }

@@ -1,0 +1,132 @@
+//! [`ActNetwork`]: the ACT module plus, when its trunk uses frozen batch norm, the folded
+//! channels-last trunk and image projection that replace burn's convolutions at inference.
+//! Everything after the pixel tokens (transformer encoder and decoder, action head) is the
+//! module's own code.
+
+use std::ops::Deref;
+
+use burn::tensor::{Tensor, TensorData};
+use zm_model::act::Act;
+use zm_model::act::position::sinusoid_2d_tensor;
+use zm_model::act::transformer::DecoderContext;
+
+use super::conv::{FoldedConv, Nhwc};
+use super::trunk::FastResNet;
+use crate::error::InferError;
+
+#[derive(Debug, Clone)]
+struct FastTokens {
+    trunk: FastResNet,
+    /// `encoder_img_feat_input_proj` (1×1, 512 → d, with bias).
+    proj: FoldedConv,
+}
+
+/// An ACT network for inference.
+#[derive(Debug, Clone)]
+pub struct ActNetwork {
+    model: Act,
+    fast: Option<FastTokens>,
+}
+
+impl Deref for ActNetwork {
+    type Target = Act;
+
+    fn deref(&self) -> &Act {
+        &self.model
+    }
+}
+
+impl ActNetwork {
+    /// Wrap `model`, folding its trunk when it can be (frozen batch norm); otherwise the
+    /// module's own forward runs.
+    pub fn new(model: Act) -> Self {
+        let fast = FastResNet::new(&model.backbone).ok().and_then(|trunk| {
+            let proj = FoldedConv::fold(&model.encoder_img_feat_input_proj, None).ok()?;
+            Some(FastTokens { trunk, proj })
+        });
+        Self { model, fast }
+    }
+
+    /// The burn module.
+    pub fn model(&self) -> &Act {
+        &self.model
+    }
+
+    /// Whether the folded trunk is in use.
+    pub fn is_fast(&self) -> bool {
+        self.fast.is_some()
+    }
+
+    /// Inference with z = 0: `[B, chunk, action_dim]`, through the folded trunk when there is
+    /// one (the caller has checked the shapes, see `Network::check`).
+    pub fn forward_inference(
+        &self,
+        images: Tensor<5>,
+        state: Option<Tensor<2>>,
+    ) -> Result<Tensor<3>, InferError> {
+        let Some(fast) = &self.fast else {
+            return Ok(self
+                .model
+                .forward_inference(zm_model::act::ActObservation { state, images }));
+        };
+        let [b, n_cam, c, h, w] = images.dims();
+        let device = images.device();
+        let host = images
+            .into_data()
+            .try_into_vec::<f32>()
+            .map_err(|e| InferError::Usage(format!("images are not f32: {e:?}")))?;
+        let feats = fast
+            .trunk
+            .forward(&Nhwc::from_nchw(&host, b * n_cam, c, h, w));
+        let tokens = fast.proj.forward(&feats, None, false);
+        let (fh, fw, d) = (tokens.h, tokens.w, tokens.c);
+        // Channels-last rows are (image, y, x): exactly ACT's camera-major pixel-token order.
+        let pixels = Tensor::<3>::from_data(
+            TensorData::new(tokens.data, [b, n_cam * fh * fw, d]),
+            &device,
+        );
+        let pixel_pos = sinusoid_2d_tensor(fh, fw, d, &device).repeat_dim(1, n_cam);
+        Ok(self.decode_tokens(pixels, pixel_pos, state))
+    }
+
+    /// ACT's `encoder_inputs` → encoder → decoder → head, from the pixel tokens on.
+    fn decode_tokens(
+        &self,
+        pixels: Tensor<3>,
+        pixel_pos: Tensor<3>,
+        state: Option<Tensor<2>>,
+    ) -> Tensor<3> {
+        let m = &self.model;
+        let c = m.config();
+        let b = pixels.dims()[0];
+        let device = pixels.device();
+        let d = c.dim_model;
+        let latent = Tensor::<2>::zeros([b, c.latent_dim], &device);
+        let mut tokens: Vec<Tensor<3>> =
+            vec![m.encoder_latent_input_proj.forward(latent).unsqueeze_dim(1)];
+        if let (Some(proj), Some(state)) = (&m.encoder_robot_state_input_proj, state) {
+            tokens.push(proj.forward(state).unsqueeze_dim(1));
+        }
+        let n_1d = tokens.len();
+        tokens.push(pixels);
+        let pos_1d = m
+            .encoder_1d_feature_pos_embed
+            .weight
+            .val()
+            .reshape([1, n_1d, d]);
+        let pos = Tensor::cat(vec![pos_1d, pixel_pos], 1);
+        let memory = m.encoder.forward(Tensor::cat(tokens, 1), Some(&pos), None);
+        let query_pos = m
+            .decoder_pos_embed
+            .weight
+            .val()
+            .reshape([1, c.chunk_size, d]);
+        let ctx = DecoderContext {
+            memory: &memory,
+            memory_pos: &pos,
+            query_pos: &query_pos,
+        };
+        let queries = Tensor::zeros([b, c.chunk_size, d], &device);
+        m.action_head.forward(m.decoder.forward(queries, &ctx))
+    }
+}

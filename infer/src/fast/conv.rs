@@ -1,0 +1,273 @@
+//! Inference convolutions owned by the deploy path: channels-last (NHWC) activations, frozen
+//! batch norm folded into the weights at load time, weights pre-packed as the `[k·k·C_in,
+//! C_out]` right-hand side of one gemm, and the epilogue (bias, residual, ReLU) fused: the
+//! output buffer starts as bias (+ residual) and the gemm accumulates into it.
+//!
+//! Why: burn flex's conv2d spends ~40 % of the ResNet trunk outside its gemm (NCHW↔NHWC copies,
+//! weight re-layout and fresh im2col buffers per call, the separate norm passes), see the
+//! profile in the report.
+
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use gemm::{Parallelism, gemm};
+use rayon::prelude::*;
+
+use crate::error::InferError;
+
+/// A batch of channels-last activations `[n, h, w, c]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Nhwc {
+    /// Row-major values.
+    pub data: Vec<f32>,
+    /// Images.
+    pub n: usize,
+    /// Rows.
+    pub h: usize,
+    /// Columns.
+    pub w: usize,
+    /// Channels.
+    pub c: usize,
+}
+
+impl Nhwc {
+    /// From channels-first `[n, c, h, w]` values.
+    pub fn from_nchw(values: &[f32], n: usize, c: usize, h: usize, w: usize) -> Self {
+        let mut data = vec![0.0; values.len()];
+        data.par_chunks_mut(h * w * c)
+            .enumerate()
+            .for_each(|(img, out)| {
+                let src = &values[img * c * h * w..(img + 1) * c * h * w];
+                for (ch, plane) in src.chunks_exact(h * w).enumerate() {
+                    for (i, &v) in plane.iter().enumerate() {
+                        out[i * c + ch] = v;
+                    }
+                }
+            });
+        Self { data, n, h, w, c }
+    }
+}
+
+/// A convolution with its norm folded in, ready for [`FoldedConv::forward`].
+#[derive(Debug, Clone)]
+pub struct FoldedConv {
+    /// `[k·k·c_in, c_out]`, row `(ky·k + kx)·c_in + ci`.
+    weight: Vec<f32>,
+    /// `[c_out]`.
+    bias: Vec<f32>,
+    c_in: usize,
+    c_out: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+}
+
+fn values<const D: usize>(t: burn::tensor::Tensor<D>) -> Result<Vec<f32>, InferError> {
+    t.into_data()
+        .try_into_vec::<f32>()
+        .map_err(|e| InferError::Usage(format!("weights are not f32: {e:?}")))
+}
+
+impl FoldedConv {
+    /// Fold `y = conv(x)·scale + shift` (per output channel; `None`: scale 1, shift 0) plus the
+    /// convolution's own bias. Only square kernels, equal strides, symmetric explicit padding,
+    /// no dilation and no groups (every ResNet-18 convolution).
+    pub fn fold(conv: &Conv2d, affine: Option<(Vec<f32>, Vec<f32>)>) -> Result<Self, InferError> {
+        let [c_out, c_in, kh, kw] = conv.weight.val().dims();
+        let pad = match conv.padding {
+            PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
+            PaddingConfig2d::Valid => 0,
+            _ => return Err(unsupported("padding")),
+        };
+        if kh != kw
+            || conv.stride[0] != conv.stride[1]
+            || conv.dilation != [1, 1]
+            || conv.groups != 1
+        {
+            return Err(unsupported("kernel, stride, dilation or groups"));
+        }
+        let w = values(conv.weight.val())?;
+        let own_bias = match &conv.bias {
+            Some(b) => values(b.val())?,
+            None => vec![0.0; c_out],
+        };
+        let (scale, shift) = affine.unwrap_or_else(|| (vec![1.0; c_out], vec![0.0; c_out]));
+        let k = kh;
+        let mut weight = vec![0.0; k * k * c_in * c_out];
+        for co in 0..c_out {
+            for ci in 0..c_in {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        let src = ((co * c_in + ci) * k + ky) * k + kx;
+                        let row = (ky * k + kx) * c_in + ci;
+                        weight[row * c_out + co] = w[src] * scale[co];
+                    }
+                }
+            }
+        }
+        let bias = (0..c_out)
+            .map(|co| own_bias[co] * scale[co] + shift[co])
+            .collect();
+        Ok(Self {
+            weight,
+            bias,
+            c_in,
+            c_out,
+            k,
+            stride: conv.stride[0],
+            pad,
+        })
+    }
+
+    /// Output channels.
+    pub fn c_out(&self) -> usize {
+        self.c_out
+    }
+
+    /// `relu?(conv(x) + bias + residual?)`. The residual, when given, has the output's shape.
+    pub fn forward(&self, x: &Nhwc, residual: Option<&Nhwc>, relu: bool) -> Nhwc {
+        let (k, s, p) = (self.k, self.stride, self.pad);
+        let ho = (x.h + 2 * p - k) / s + 1;
+        let wo = (x.w + 2 * p - k) / s + 1;
+        let m = x.n * ho * wo;
+        let kk = k * k * self.c_in;
+        let direct = k == 1 && s == 1 && p == 0;
+        let patches;
+        let lhs: &[f32] = if direct {
+            &x.data
+        } else {
+            patches = self.im2col(x, ho, wo);
+            &patches
+        };
+        let mut out = vec![0.0f32; m * self.c_out];
+        out.par_chunks_mut(self.c_out)
+            .enumerate()
+            .for_each(|(i, row)| {
+                row.copy_from_slice(&self.bias);
+                if let Some(r) = residual {
+                    for (o, v) in row
+                        .iter_mut()
+                        .zip(&r.data[i * self.c_out..(i + 1) * self.c_out])
+                    {
+                        *o += v;
+                    }
+                }
+            });
+        // SAFETY: `out` is `m × c_out`, `lhs` is `m × kk` and `weight` is `kk × c_out`, all
+        // row-major and contiguous, as the strides passed say; nothing else aliases `out`.
+        unsafe {
+            gemm(
+                m,
+                self.c_out,
+                kk,
+                out.as_mut_ptr(),
+                1,
+                self.c_out as isize,
+                true,
+                lhs.as_ptr(),
+                1,
+                kk as isize,
+                self.weight.as_ptr(),
+                1,
+                self.c_out as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                Parallelism::Rayon(rayon::current_num_threads()),
+            );
+        }
+        if relu {
+            out.par_chunks_mut(4096)
+                .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(0.0)));
+        }
+        Nhwc {
+            data: out,
+            n: x.n,
+            h: ho,
+            w: wo,
+            c: self.c_out,
+        }
+    }
+
+    /// `[n·ho·wo, k·k·c_in]` patches, zero outside the image.
+    fn im2col(&self, x: &Nhwc, ho: usize, wo: usize) -> Vec<f32> {
+        let (k, s, p, c) = (self.k, self.stride, self.pad as isize, x.c);
+        let kk = k * k * c;
+        let mut patches = vec![0.0f32; x.n * ho * wo * kk];
+        patches
+            .par_chunks_mut(wo * kk)
+            .enumerate()
+            .for_each(|(row, out)| {
+                let (img, oy) = (row / ho, row % ho);
+                for ox in 0..wo {
+                    let dst = &mut out[ox * kk..(ox + 1) * kk];
+                    for ky in 0..k {
+                        let iy = (oy * s + ky) as isize - p;
+                        if iy < 0 || iy >= x.h as isize {
+                            continue;
+                        }
+                        let base = (img * x.h + iy as usize) * x.w;
+                        let seg = &mut dst[ky * k * c..(ky + 1) * k * c];
+                        let ix0 = (ox * s) as isize - p;
+                        if ix0 >= 0 && ix0 as usize + k <= x.w {
+                            let start = (base + ix0 as usize) * c;
+                            seg.copy_from_slice(&x.data[start..start + k * c]);
+                            continue;
+                        }
+                        for kx in 0..k {
+                            let ix = ix0 + kx as isize;
+                            if ix >= 0 && (ix as usize) < x.w {
+                                let start = (base + ix as usize) * c;
+                                seg[kx * c..(kx + 1) * c]
+                                    .copy_from_slice(&x.data[start..start + c]);
+                            }
+                        }
+                    }
+                }
+            });
+        patches
+    }
+}
+
+fn unsupported(what: &str) -> InferError {
+    InferError::Usage(format!("fast convolution: unsupported {what}"))
+}
+
+/// 3×3 stride-2 max-pool with padding 1 (padding never wins), as ResNet's.
+pub fn max_pool_3x3_s2(x: &Nhwc) -> Nhwc {
+    let (ho, wo, c) = ((x.h + 2 - 3) / 2 + 1, (x.w + 2 - 3) / 2 + 1, x.c);
+    let mut out = vec![f32::NEG_INFINITY; x.n * ho * wo * c];
+    out.par_chunks_mut(wo * c)
+        .enumerate()
+        .for_each(|(row, dst)| {
+            let (img, oy) = (row / ho, row % ho);
+            for ky in 0..3 {
+                let iy = (2 * oy + ky) as isize - 1;
+                if iy < 0 || iy >= x.h as isize {
+                    continue;
+                }
+                let src_row = &x.data[(img * x.h + iy as usize) * x.w * c..][..x.w * c];
+                for ox in 0..wo {
+                    let d = &mut dst[ox * c..(ox + 1) * c];
+                    for kx in 0..3 {
+                        let ix = (2 * ox + kx) as isize - 1;
+                        if ix < 0 || ix >= x.w as isize {
+                            continue;
+                        }
+                        let s = &src_row[ix as usize * c..(ix as usize + 1) * c];
+                        for (o, v) in d.iter_mut().zip(s) {
+                            *o = o.max(*v);
+                        }
+                    }
+                }
+            }
+        });
+    Nhwc {
+        data: out,
+        n: x.n,
+        h: ho,
+        w: wo,
+        c,
+    }
+}

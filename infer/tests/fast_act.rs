@@ -1,0 +1,62 @@
+//! The folded channels-last trunk reproduces burn's ResNet-18 and ACT forward (parity-fixture
+//! weights: non-trivial frozen batch-norm statistics), and is the path `Network` runs.
+
+mod common;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use zm_infer::Network;
+use zm_infer::checkpoint::load_network;
+use zm_infer::fast::conv::Nhwc;
+use zm_infer::fast::trunk::FastResNet;
+use zm_model::act::ActObservation;
+use zm_model::parity::{max_abs_diff, unit_values};
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap()
+}
+
+#[test]
+fn folded_trunk_and_act_match_burn() {
+    let tmp = tempfile::tempdir().unwrap();
+    common::lerobot_checkpoint("act_small", tmp.path());
+    let device = Device::flex();
+    let Network::Act(net) = load_network(tmp.path(), &device).unwrap().network else {
+        panic!("ACT expected");
+    };
+    assert!(net.is_fast());
+    // An odd size exercises the padding and rounding of every stride-2 stage.
+    let (b, h, w) = (2, 77, 130);
+    let pixels = unit_values("fast.images", b * 2 * 3 * h * w);
+    let images = Tensor::<5>::from_data(TensorData::new(pixels.clone(), [b, 2, 3, h, w]), &device);
+
+    let flat = images.clone().reshape([b * 2, 3, h, w]);
+    let want = values(
+        net.model()
+            .backbone
+            .forward(flat.clone())
+            .permute([0, 2, 3, 1]),
+    );
+    let trunk = FastResNet::new(&net.model().backbone).unwrap();
+    let got = trunk.forward(&Nhwc::from_nchw(&pixels, b * 2, 3, h, w));
+    assert_eq!((got.h, got.w, got.c), (3, 5, 512));
+    let d_trunk = max_abs_diff(&got.data, &want);
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+    eprintln!("layer4: max-abs {d_trunk:.2e} (max |x| {scale:.2})");
+    assert!(d_trunk <= 1e-4 * scale.max(1.0), "{d_trunk}");
+
+    let state = Tensor::<2>::from_data(
+        TensorData::new(
+            (0..b * 6).map(|i| 0.1 * i as f32 - 0.5).collect::<Vec<_>>(),
+            [b, 6],
+        ),
+        &device,
+    );
+    let want = values(net.model().forward_inference(ActObservation {
+        state: Some(state.clone()),
+        images: images.clone(),
+    }));
+    let got = values(net.forward_inference(images, Some(state)).unwrap());
+    let d_act = max_abs_diff(&got, &want);
+    eprintln!("ACT actions: max-abs {d_act:.2e}");
+    assert!(d_act <= 1e-5, "{d_act}");
+}
