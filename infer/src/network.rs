@@ -39,6 +39,14 @@ impl Network {
         Self::Act(Box::new(ActNetwork::new(model)))
     }
 
+    /// The same network on burn's own modules only (no folded fast path).
+    pub fn into_reference(self) -> Self {
+        match self {
+            Self::Act(m) => Self::Act(Box::new(ActNetwork::reference(m.model().clone()))),
+            other => other,
+        }
+    }
+
     /// Which network this is.
     pub fn arch(&self) -> Arch {
         match self {

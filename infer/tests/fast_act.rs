@@ -29,6 +29,17 @@ fn folded_trunk_and_act_match_burn() {
     let pixels = unit_values("fast.images", b * 2 * 3 * h * w);
     let images = Tensor::<5>::from_data(TensorData::new(pixels.clone(), [b, 2, 3, h, w]), &device);
 
+    // Dirty this thread's buffer pool with another size first: reused buffers must be
+    // fully overwritten (stale padding once slipped through).
+    let other = Tensor::<5>::from_data(
+        TensorData::new(
+            unit_values("fast.other", 2 * 3 * 64 * 96),
+            [1, 2, 3, 64, 96],
+        ),
+        &device,
+    );
+    let zero_state = || Some(Tensor::<2>::zeros([1, 6], &device));
+    net.forward_inference(other.clone(), zero_state()).unwrap();
     let flat = images.clone().reshape([b * 2, 3, h, w]);
     let want = values(
         net.model()
@@ -55,8 +66,15 @@ fn folded_trunk_and_act_match_burn() {
         state: Some(state.clone()),
         images: images.clone(),
     }));
-    let got = values(net.forward_inference(images, Some(state)).unwrap());
+    let got = values(
+        net.forward_inference(images.clone(), Some(state.clone()))
+            .unwrap(),
+    );
     let d_act = max_abs_diff(&got, &want);
+    // Again after other calls: the same answer (no state carried between calls).
+    net.forward_inference(other, zero_state()).unwrap();
+    let again = values(net.forward_inference(images, Some(state)).unwrap());
+    assert_eq!(again, got);
     eprintln!("ACT actions: max-abs {d_act:.2e}");
     assert!(d_act <= 1e-5, "{d_act}");
 }

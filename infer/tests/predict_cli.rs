@@ -58,7 +58,7 @@ fn save_as_project(lerobot_dir: &Path, out: &Path) {
     .expect("save project checkpoint");
 }
 
-fn check_fixture(name: &str, dp_horizon: Option<usize>) {
+fn check_fixture(name: &str, dp_horizon: Option<usize>, also_project: bool) {
     let tmp = tempfile::tempdir().expect("tempdir");
     let lerobot = tmp.path().join("lerobot");
     common::lerobot_checkpoint(name, &lerobot);
@@ -73,6 +73,9 @@ fn check_fixture(name: &str, dp_horizon: Option<usize>) {
     eprintln!("{name}: CLI on the LeRobot checkpoint, max-abs diff {diff:.3e}");
     assert!(diff <= TOLERANCE, "{name}: {diff:e} > {TOLERANCE:e}");
 
+    if !also_project {
+        return;
+    }
     let project = tmp.path().join("project");
     save_as_project(&lerobot, &project);
     let (shape2, got2) = run_predict(&project, &inputs, &tmp.path().join("out2.safetensors"));
@@ -84,12 +87,40 @@ fn check_fixture(name: &str, dp_horizon: Option<usize>) {
 
 #[test]
 fn act_small_cli_matches_the_peer() {
-    check_fixture("act_small", None);
+    check_fixture("act_small", None, true);
+}
+
+/// The ZeroMimic size (51.6 M parameters, two 256×456 images per sample, batch 2): the folded
+/// fast trunk against the peer at full size (~10 s, a 200 MB temporary checkpoint).
+#[test]
+fn act_full_cli_matches_the_peer() {
+    check_fixture("act_full", None, false);
 }
 
 #[test]
 fn diffusion_small_cli_matches_the_peer() {
-    check_fixture("diffusion_small", Some(16));
+    check_fixture("diffusion_small", Some(16), true);
+}
+
+/// `--executed-only`: DP's `n_action_steps` (10) from step `n_obs_steps − 1` (0) of the horizon.
+#[test]
+fn diffusion_executed_steps_are_the_head_of_the_horizon() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let lerobot = tmp.path().join("lerobot");
+    common::lerobot_checkpoint("diffusion_small", &lerobot);
+    let expected = common::expected("diffusion_small");
+    let inputs = tmp.path().join("in.safetensors");
+    common::write_formula_inputs(&expected, Some(16), &inputs);
+    let out = tmp.path().join("out.safetensors");
+    let got = zm_infer::predict_file::predict_batch_file(&lerobot, &inputs, &out, 0, true)
+        .expect("predict");
+    assert_eq!(got.shape, [2, 10, 6]);
+    let want: Vec<f32> = expected.outputs["action"]
+        .values
+        .chunks(16 * 6)
+        .flat_map(|b| b[..10 * 6].to_vec())
+        .collect();
+    assert!(max_abs_diff(&got.values, &want) <= TOLERANCE);
 }
 
 #[test]

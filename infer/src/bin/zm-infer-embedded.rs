@@ -57,7 +57,7 @@ fn run() -> Result<(), InferError> {
     let positional: Vec<&String> = args
         .iter()
         .enumerate()
-        .filter(|(i, a)| !a.starts_with("--") && !(*i > 0 && args[i - 1] == "--runs"))
+        .filter(|(i, a)| !(a.starts_with("--") || *i > 0 && args[i - 1] == "--runs"))
         .map(|(_, a)| a)
         .collect();
     let [current, goal, pose] = positional[..] else {

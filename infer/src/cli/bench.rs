@@ -47,6 +47,9 @@ pub struct BenchArgs {
     /// statistics, relT+relO), e.g. to bake it into `zm-infer-embedded`.
     #[arg(long, requires = "arch")]
     save: Option<PathBuf>,
+    /// Run burn's own modules only (no folded fast trunk): the before/after reference.
+    #[arg(long)]
+    reference: bool,
     /// Print the report as JSON (otherwise a summary).
     #[arg(long)]
     json: bool,
@@ -81,6 +84,14 @@ pub fn run(args: BenchArgs) -> Result<(), InferError> {
             (network, hw, name)
         }
         (None, None) => return Err(InferError::Usage("give --checkpoint or --arch".into())),
+    };
+    let (network, source) = if args.reference {
+        (
+            network.into_reference(),
+            format!("{source} (burn modules only)"),
+        )
+    } else {
+        (network, source)
     };
     let report = bench_network(network, image_hw, source, args.warmup, args.runs)?;
     if args.json {

@@ -10,7 +10,7 @@ use zm_model::act::Act;
 use zm_model::act::position::sinusoid_2d_tensor;
 use zm_model::act::transformer::DecoderContext;
 
-use super::conv::{FoldedConv, Nhwc};
+use super::conv::{FoldedConv, Nhwc, recycle};
 use super::trunk::FastResNet;
 use crate::error::InferError;
 
@@ -47,6 +47,12 @@ impl ActNetwork {
         Self { model, fast }
     }
 
+    /// Wrap `model` without folding: burn's own convolutions (the reference the fast trunk is
+    /// checked and timed against).
+    pub fn reference(model: Act) -> Self {
+        Self { model, fast: None }
+    }
+
     /// The burn module.
     pub fn model(&self) -> &Act {
         &self.model
@@ -75,10 +81,11 @@ impl ActNetwork {
             .into_data()
             .try_into_vec::<f32>()
             .map_err(|e| InferError::Usage(format!("images are not f32: {e:?}")))?;
-        let feats = fast
-            .trunk
-            .forward(&Nhwc::from_nchw(&host, b * n_cam, c, h, w));
+        let input = Nhwc::from_nchw(&host, b * n_cam, c, h, w);
+        let feats = fast.trunk.forward(&input);
+        recycle(input.data);
         let tokens = fast.proj.forward(&feats, None, false);
+        recycle(feats.data);
         let (fh, fw, d) = (tokens.h, tokens.w, tokens.c);
         // Channels-last rows are (image, y, x): exactly ACT's camera-major pixel-token order.
         let pixels = Tensor::<3>::from_data(

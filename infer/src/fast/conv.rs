@@ -14,6 +14,45 @@ use rayon::prelude::*;
 
 use crate::error::InferError;
 
+thread_local! {
+    /// Buffers of earlier calls on this thread: the trunk's large activations and patch
+    /// matrices are reused instead of freshly mapped (first-touch page faults were a fifth of
+    /// the ACT forward's time).
+    static POOL: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Buffers kept per thread.
+const POOL_LEN: usize = 8;
+
+/// A buffer of `len` values with unspecified contents (the caller overwrites every value).
+fn take(len: usize) -> Vec<f32> {
+    let reused = POOL.with(|p| {
+        let mut p = p.borrow_mut();
+        let best = (0..p.len())
+            .filter(|&i| p[i].capacity() >= len)
+            .min_by_key(|&i| p[i].capacity());
+        best.map(|i| p.swap_remove(i))
+    });
+    let mut v = reused.unwrap_or_default();
+    v.resize(len, 0.0);
+    v.truncate(len);
+    v
+}
+
+/// Return a buffer for reuse on this thread.
+pub fn recycle(v: Vec<f32>) {
+    POOL.with(|p| {
+        let mut p = p.borrow_mut();
+        p.push(v);
+        if p.len() > POOL_LEN {
+            // Drop the smallest: the large ones are what is worth keeping.
+            if let Some(i) = (0..p.len()).min_by_key(|&i| p[i].capacity()) {
+                p.swap_remove(i);
+            }
+        }
+    });
+}
+
 /// A batch of channels-last activations `[n, h, w, c]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Nhwc {
@@ -32,7 +71,7 @@ pub struct Nhwc {
 impl Nhwc {
     /// From channels-first `[n, c, h, w]` values.
     pub fn from_nchw(values: &[f32], n: usize, c: usize, h: usize, w: usize) -> Self {
-        let mut data = vec![0.0; values.len()];
+        let mut data = take(values.len());
         data.par_chunks_mut(h * w * c)
             .enumerate()
             .for_each(|(img, out)| {
@@ -131,14 +170,13 @@ impl FoldedConv {
         let m = x.n * ho * wo;
         let kk = k * k * self.c_in;
         let direct = k == 1 && s == 1 && p == 0;
-        let patches;
-        let lhs: &[f32] = if direct {
-            &x.data
+        let patches = if direct {
+            Vec::new()
         } else {
-            patches = self.im2col(x, ho, wo);
-            &patches
+            self.im2col(x, ho, wo)
         };
-        let mut out = vec![0.0f32; m * self.c_out];
+        let lhs: &[f32] = if direct { &x.data } else { &patches };
+        let mut out = take(m * self.c_out);
         out.par_chunks_mut(self.c_out)
             .enumerate()
             .for_each(|(i, row)| {
@@ -177,6 +215,9 @@ impl FoldedConv {
                 Parallelism::Rayon(rayon::current_num_threads()),
             );
         }
+        if !direct {
+            recycle(patches);
+        }
         if relu {
             out.par_chunks_mut(4096)
                 .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(0.0)));
@@ -194,7 +235,7 @@ impl FoldedConv {
     fn im2col(&self, x: &Nhwc, ho: usize, wo: usize) -> Vec<f32> {
         let (k, s, p, c) = (self.k, self.stride, self.pad as isize, x.c);
         let kk = k * k * c;
-        let mut patches = vec![0.0f32; x.n * ho * wo * kk];
+        let mut patches = take(x.n * ho * wo * kk);
         patches
             .par_chunks_mut(wo * kk)
             .enumerate()
@@ -204,11 +245,13 @@ impl FoldedConv {
                     let dst = &mut out[ox * kk..(ox + 1) * kk];
                     for ky in 0..k {
                         let iy = (oy * s + ky) as isize - p;
+                        let seg = &mut dst[ky * k * c..(ky + 1) * k * c];
+                        // Reused buffers hold stale values: padding is written, not assumed.
                         if iy < 0 || iy >= x.h as isize {
+                            seg.fill(0.0);
                             continue;
                         }
                         let base = (img * x.h + iy as usize) * x.w;
-                        let seg = &mut dst[ky * k * c..(ky + 1) * k * c];
                         let ix0 = (ox * s) as isize - p;
                         if ix0 >= 0 && ix0 as usize + k <= x.w {
                             let start = (base + ix0 as usize) * c;
@@ -217,10 +260,12 @@ impl FoldedConv {
                         }
                         for kx in 0..k {
                             let ix = ix0 + kx as isize;
+                            let cell = &mut seg[kx * c..(kx + 1) * c];
                             if ix >= 0 && (ix as usize) < x.w {
                                 let start = (base + ix as usize) * c;
-                                seg[kx * c..(kx + 1) * c]
-                                    .copy_from_slice(&x.data[start..start + c]);
+                                cell.copy_from_slice(&x.data[start..start + c]);
+                            } else {
+                                cell.fill(0.0);
                             }
                         }
                     }
@@ -237,7 +282,8 @@ fn unsupported(what: &str) -> InferError {
 /// 3×3 stride-2 max-pool with padding 1 (padding never wins), as ResNet's.
 pub fn max_pool_3x3_s2(x: &Nhwc) -> Nhwc {
     let (ho, wo, c) = ((x.h + 2 - 3) / 2 + 1, (x.w + 2 - 3) / 2 + 1, x.c);
-    let mut out = vec![f32::NEG_INFINITY; x.n * ho * wo * c];
+    let mut out = take(x.n * ho * wo * c);
+    out.fill(f32::NEG_INFINITY);
     out.par_chunks_mut(wo * c)
         .enumerate()
         .for_each(|(row, dst)| {

@@ -4,7 +4,7 @@
 
 use zm_model::resnet::{BasicBlock, FrozenBatchNorm2d, Norm2d, ResNet18};
 
-use super::conv::{FoldedConv, Nhwc, max_pool_3x3_s2};
+use super::conv::{FoldedConv, Nhwc, max_pool_3x3_s2, recycle};
 use crate::error::InferError;
 
 #[derive(Debug, Clone)]
@@ -65,12 +65,18 @@ impl FastResNet {
 
     /// Normalized images (channels-last) → layer4 features (channels-last).
     pub fn forward(&self, images: &Nhwc) -> Nhwc {
-        let x = self.stem.forward(images, None, true);
-        let mut x = max_pool_3x3_s2(&x);
+        let stem = self.stem.forward(images, None, true);
+        let mut x = max_pool_3x3_s2(&stem);
+        recycle(stem.data);
         for b in &self.blocks {
             let skip = b.downsample.as_ref().map(|d| d.forward(&x, None, false));
             let y = b.conv1.forward(&x, None, true);
-            x = b.conv2.forward(&y, Some(skip.as_ref().unwrap_or(&x)), true);
+            let out = b.conv2.forward(&y, Some(skip.as_ref().unwrap_or(&x)), true);
+            recycle(y.data);
+            if let Some(s) = skip {
+                recycle(s.data);
+            }
+            recycle(std::mem::replace(&mut x, out).data);
         }
         x
     }
