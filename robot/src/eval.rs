@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use nalgebra::Point3;
 use serde::Serialize;
@@ -17,26 +18,43 @@ use crate::log::{EpisodeLog, LogError};
 use crate::policy::{ChunkPolicy, Decoded, ZeroMotionPolicy};
 use crate::safety::{SafetyGuard, SafetyLimits};
 use crate::sim::{SimConfig, SimError, SimRobot};
+use crate::trained_policy::TrainedPolicy;
+use crate::vrb_like::VrbLikePolicy;
 
 /// Which policy drives the post-grasp phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone)]
 pub enum PolicyChoice {
+    /// Hold the pose (the baseline).
     Zero,
+    /// The oracle that follows the part's true joint.
     Scripted,
+    /// A trained checkpoint, shared by every trial.
+    Trained(Arc<TrainedPolicy>),
+    /// The VRB-like 2-D baseline on a trained checkpoint's image-space endpoint.
+    VrbLike(Arc<TrainedPolicy>),
 }
 
 impl PolicyChoice {
-    pub fn name(&self) -> &'static str {
+    pub fn name(&self) -> String {
         match self {
-            PolicyChoice::Zero => "zero",
-            PolicyChoice::Scripted => "scripted",
+            PolicyChoice::Zero => "zero".into(),
+            PolicyChoice::Scripted => "scripted".into(),
+            PolicyChoice::Trained(p) => p.name().into(),
+            PolicyChoice::VrbLike(_) => "vrb-like".into(),
+        }
+    }
+
+    /// The checkpoint directory, or `none`.
+    pub fn checkpoint(&self) -> String {
+        match self {
+            PolicyChoice::Trained(p) | PolicyChoice::VrbLike(p) => p.dir().display().to_string(),
+            _ => "none".into(),
         }
     }
 }
 
 /// Settings of one simulated episode.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct SimEpisode {
     pub skill: SynthSkill,
     pub arm: ArmModel,
@@ -44,6 +62,9 @@ pub struct SimEpisode {
     pub policy: PolicyChoice,
     pub selection: SelectionMode,
     pub max_queries: usize,
+    /// Skip the grasp phase: the arm starts holding the handle with a nominal grasp (the
+    /// paper's post-grasp comparison "after a successful grasp").
+    pub scripted_grasp: bool,
 }
 
 impl SimEpisode {
@@ -55,6 +76,7 @@ impl SimEpisode {
             policy,
             selection: SelectionMode::paper(),
             max_queries: 12,
+            scripted_grasp: false,
         }
     }
 }
@@ -112,13 +134,19 @@ pub fn run_sim_episode(
     let gripper = sim.config().gripper;
     let guard = SafetyGuard::new(episode.arm.clone(), SafetyLimits::for_arm(&episode.arm));
     let goal = sim.goal_image().clone();
-    let policy: Box<dyn ChunkPolicy> = match episode.policy {
+    let policy: Box<dyn ChunkPolicy> = match &episode.policy {
         PolicyChoice::Zero => Box::new(Decoded(ZeroMotionPolicy::default())),
         PolicyChoice::Scripted => Box::new(Decoded(sim.scripted_policy(
             sim.scripted_step(),
             DEFAULT_CHUNK,
             ActionRepr::default(),
         ))),
+        PolicyChoice::Trained(p) => Box::new(Arc::clone(p)),
+        PolicyChoice::VrbLike(p) => Box::new(VrbLikePolicy::new(
+            Arc::clone(p),
+            calibration.intrinsics,
+            seed,
+        )),
     };
     let sampler = AntipodalSampler::new(
         gripper,
@@ -133,6 +161,7 @@ pub fn run_sim_episode(
         ..ExecutorConfig::default()
     };
     let task = episode.skill.name().to_string();
+    let scripted_grasp = episode.scripted_grasp.then(|| sim.scripted_grasp());
     let executor = Executor::new(
         &mut sim,
         guard,
@@ -141,28 +170,32 @@ pub fn run_sim_episode(
         log,
         config,
     );
-    let report = executor
-        .run(
+    let result = match scripted_grasp {
+        Some(Ok(())) => executor.run_post_grasp(policy.as_ref(), &goal),
+        Some(Err(e)) => Ok(failed(Stage::Grasp, e.to_string())),
+        None => executor.run(
             &task,
             &HandleLabelAffordance,
             &sampler,
             policy.as_ref(),
             &goal,
-        )
-        .unwrap_or_else(|e| EpisodeReport {
-            outcome: Outcome::Failure {
-                stage: Stage::PostGrasp,
-                reason: format!("robot error: {e}"),
-            },
-            queries: 0,
-            steps: 0,
-            refusals: Vec::new(),
-            contact: None,
-            grasp: None,
-            candidates: 0,
-            progress: None,
-        });
+        ),
+    };
+    let report = result.unwrap_or_else(|e| failed(Stage::PostGrasp, format!("robot error: {e}")));
     Ok((report, sim, seed))
+}
+
+fn failed(stage: Stage, reason: String) -> EpisodeReport {
+    EpisodeReport {
+        outcome: Outcome::Failure { stage, reason },
+        queries: 0,
+        steps: 0,
+        refusals: Vec::new(),
+        contact: None,
+        grasp: None,
+        candidates: 0,
+        progress: None,
+    }
 }
 
 /// A failure whose contact point missed the task's handle is the affordance's failure, whatever
@@ -257,8 +290,8 @@ pub fn evaluate(
         let outcome = attribute(&report, &handle);
         let mut meta = BTreeMap::new();
         meta.insert("task".into(), episode.skill.name().to_string());
-        meta.insert("checkpoint".into(), "none".into());
-        meta.insert("policy".into(), episode.policy.name().into());
+        meta.insert("checkpoint".into(), episode.policy.checkpoint());
+        meta.insert("policy".into(), episode.policy.name());
         meta.insert("outcome".into(), outcome.label());
         meta.insert("seed".into(), trial_seed_used.to_string());
         log.finish(meta)?;
@@ -300,8 +333,12 @@ fn summarize(episode: &SimEpisode, seed: u64, results: Vec<TrialResult>) -> Eval
     }
     EvalReport {
         skill: episode.skill.name().to_string(),
-        policy: episode.policy.name().to_string(),
-        selection: episode.selection.name().to_string(),
+        policy: episode.policy.name(),
+        selection: if episode.scripted_grasp {
+            "scripted grasp".to_string()
+        } else {
+            episode.selection.name().to_string()
+        },
         seed,
         trials,
         successes,

@@ -116,6 +116,9 @@ pub struct ExecutorConfig {
     pub max_queries: usize,
     /// Steps executed per chunk; `None` executes the whole chunk, as the paper does.
     pub steps_per_query: Option<usize>,
+    /// A predicted waypoint may take up to this many control steps within the per-step
+    /// limits (the robot moves slower than the human did); one farther away is refused.
+    pub max_substeps: usize,
     /// Step length of the approach moves, metres (radians: 2.5× this).
     pub approach_step: f64,
 }
@@ -129,6 +132,7 @@ impl Default for ExecutorConfig {
             crop_radius: 0.2,
             max_queries: 12,
             steps_per_query: None,
+            max_substeps: 3,
             approach_step: 0.01,
         }
     }
@@ -260,6 +264,33 @@ impl<'a> Executor<'a> {
         }
     }
 
+    /// Reaches one policy waypoint, retimed into at most `max_substeps` guarded steps. Each
+    /// step is planned from where the robot really is: a held part resists motion against its
+    /// joint, and the rest of a resisted waypoint is given up, not forced.
+    fn waypoint_to(&mut self, target: &Pose) -> Result<Result<(), Stop>, ExecError> {
+        for _ in 0..self.config.max_substeps.max(1) {
+            let state = self.robot.state()?;
+            let steps =
+                match self
+                    .guard
+                    .retime_waypoint(&state.t_b_tcp, target, self.config.max_substeps)
+                {
+                    Ok(steps) => steps,
+                    Err(refusal) => {
+                        return Ok(Err(self.refuse(Stage::Safety, refusal, state.time_ns)?));
+                    }
+                };
+            let last = steps.len() == 1;
+            if let Err(stop) = self.step_to(&steps[0], Stage::Safety)? {
+                return Ok(Err(stop));
+            }
+            if last {
+                break;
+            }
+        }
+        Ok(Ok(()))
+    }
+
     /// Moves in a straight line in steps the guard accepts.
     fn straight_to(&mut self, target: &Pose, stage: Stage) -> Result<Result<(), Stop>, ExecError> {
         let state = self.robot.state()?;
@@ -388,6 +419,7 @@ impl<'a> Executor<'a> {
         goal: &RgbImage,
     ) -> Result<Result<Outcome, Stop>, ExecError> {
         let stop = |stage, reason: String| Ok(Err(Stop { stage, reason }));
+        policy.reset();
         for _ in 0..self.config.max_queries {
             let (state, frame) = self.observe()?;
             let pose_in_camera = self.retarget.wrist_in_camera(&state.t_b_tcp);
@@ -400,7 +432,7 @@ impl<'a> Executor<'a> {
             let n = self.config.steps_per_query.unwrap_or(chunk.len());
             for predicted in chunk.iter().take(n) {
                 let target = self.retarget.tcp_target(predicted);
-                if let Err(stop) = self.step_to(&target, Stage::Safety)? {
+                if let Err(stop) = self.waypoint_to(&target)? {
                     return Ok(Err(stop));
                 }
                 if let Some(progress) = self.robot.task_progress() {

@@ -8,6 +8,8 @@
 //! - [`grasp`]: affordances, grasp sources (GraspGroup import, antipodal sampler), selection,
 //!   the straight collision-checked approach.
 //! - [`policy`]: the [`policy::ChunkPolicy`] interface and the zero / scripted policies.
+//! - [`vrb_like`]: the paper's VRB-like 2-D baseline (random end depth, fixed orientation).
+//! - [`trained_policy`]: a `zm-train` or LeRobot checkpoint as a [`policy::ChunkPolicy`].
 //! - [`executor`]: the grasp phase and the post-grasp loop.
 //! - [`log`]: the MCAP episode log (Foxglove JSON schemas).
 //! - [`bridge`]: [`bridge::BridgeRobot`] over a line-delimited JSON TCP protocol.
@@ -25,3 +27,5 @@ pub mod policy;
 pub mod robot;
 pub mod safety;
 pub mod sim;
+pub mod trained_policy;
+pub mod vrb_like;

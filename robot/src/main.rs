@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -21,7 +22,9 @@ use zm_robot::grasp::{
 use zm_robot::gripper::GripperGeometry;
 use zm_robot::kinematics::ArmModel;
 use zm_robot::log::{EpisodeLog, read_back};
-use zm_robot::policy::{ChunkPolicy, Decoded, ZeroMotionPolicy, load_checkpoint_policy};
+use zm_robot::policy::{ChunkPolicy, Decoded, ZeroMotionPolicy};
+use zm_robot::trained_policy::TrainedPolicy;
+use zm_robot::vrb_like::VrbLikePolicy;
 use zm_robot::safety::{SafetyGuard, SafetyLimits};
 use zm_robot::sim::skill_from_task;
 
@@ -44,8 +47,15 @@ enum RobotKind {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum PolicyArg {
+    /// Hold the pose (the baseline a trained policy must beat).
     Zero,
+    /// Follow the part's true joint (sim oracle).
     Scripted,
+    /// The checkpoint's own prediction (the default with --checkpoint).
+    Trained,
+    /// The VRB-like 2-D baseline on the checkpoint: its endpoint pixel at a random depth,
+    /// a straight line, the orientation fixed.
+    VrbLike,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -70,12 +80,16 @@ impl SelectionArg {
 
 #[derive(clap::Args)]
 struct Common {
-    /// A trained checkpoint directory (needs zm-infer, not built yet).
+    /// A checkpoint directory trained by zm-train (or a LeRobot one).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
-    /// The policy when no checkpoint is given.
-    #[arg(long, value_enum, default_value = "zero")]
-    policy: PolicyArg,
+    /// The post-grasp policy (default: trained with --checkpoint, zero without).
+    #[arg(long, value_enum)]
+    policy: Option<PolicyArg>,
+    /// Sim only: skip the grasp phase and start holding the handle with a nominal grasp
+    /// (the post-grasp comparisons "after a successful grasp").
+    #[arg(long)]
+    scripted_grasp: bool,
     /// Built-in arm (franka_panda, widowx_250s) or an arm .json file.
     #[arg(long, default_value = "franka_panda")]
     arm: String,
@@ -158,15 +172,23 @@ fn image_size(text: &str) -> Result<[u32; 2]> {
 }
 
 fn policy_choice(common: &Common) -> Result<PolicyChoice> {
-    if let Some(dir) = &common.checkpoint {
-        return Err(load_checkpoint_policy(dir)
-            .err()
-            .map(anyhow::Error::from)
-            .unwrap_or_else(|| anyhow::anyhow!("checkpoint policies are not wired in yet")));
-    }
-    Ok(match common.policy {
+    let checkpoint = || -> Result<Arc<TrainedPolicy>> {
+        let dir = common
+            .checkpoint
+            .as_ref()
+            .context("--policy trained and vrb-like need --checkpoint DIR")?;
+        Ok(Arc::new(TrainedPolicy::load(dir)?))
+    };
+    let default = if common.checkpoint.is_some() {
+        PolicyArg::Trained
+    } else {
+        PolicyArg::Zero
+    };
+    Ok(match common.policy.unwrap_or(default) {
         PolicyArg::Zero => PolicyChoice::Zero,
         PolicyArg::Scripted => PolicyChoice::Scripted,
+        PolicyArg::Trained => PolicyChoice::Trained(checkpoint()?),
+        PolicyArg::VrbLike => PolicyChoice::VrbLike(checkpoint()?),
     })
 }
 
@@ -207,6 +229,7 @@ fn run(cli: Cli) -> Result<()> {
                 image_size: image_size(&common.image_size)?,
                 selection: common.selection.mode(),
                 max_queries: common.max_queries,
+                scripted_grasp: common.scripted_grasp,
                 ..SimEpisode::new(skill_from_task(&skill)?, policy)
             };
             if let Some(dir) = &log_dir {
@@ -260,6 +283,7 @@ fn run(cli: Cli) -> Result<()> {
                         image_size: image_size(&common.image_size)?,
                         selection: common.selection.mode(),
                         max_queries: common.max_queries,
+                        scripted_grasp: common.scripted_grasp,
                         ..SimEpisode::new(skill, policy_choice(&common)?)
                     };
                     if calib.is_some() || affordance.is_some() || grasps.is_some() || goal.is_some()
@@ -356,6 +380,8 @@ fn run_bridge(
             chunk: DEFAULT_CHUNK,
         })),
         PolicyChoice::Scripted => bail!("the scripted policy needs the simulator's ground truth"),
+        PolicyChoice::Trained(p) => Box::new(p),
+        PolicyChoice::VrbLike(p) => Box::new(VrbLikePolicy::new(p, calibration.intrinsics, 0)),
     };
     let goal_file =
         goal.context("--robot bridge needs --goal IMAGE (a photo of the achieved goal)")?;

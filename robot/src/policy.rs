@@ -3,10 +3,8 @@
 //! A [`ChunkPolicy`] maps (current image, goal image, gripper-as-wrist pose in the current camera
 //! frame) to a chunk of absolute future wrist poses in the same camera frame. Policies that
 //! predict encoded actions implement [`ActionPolicy`] instead and are decoded by [`Decoded`],
-//! with the one `ActionRepr` decode the whole project shares. The trained policies of `zm-infer`
-//! plug in here; this crate does not depend on it yet.
-
-use std::path::Path;
+//! with the one `ActionRepr` decode the whole project shares. Trained checkpoints plug in
+//! through [`crate::trained_policy::TrainedPolicy`].
 
 use image::RgbImage;
 use zm_datasets::action::{Action, ActionRepr, DEFAULT_CHUNK};
@@ -19,21 +17,41 @@ pub enum PolicyError {
     Failed(String),
     #[error("policy returned {got} steps, expected {expected}")]
     WrongLength { expected: usize, got: usize },
-    #[error(
-        "loading a checkpoint ({0}) needs zm-infer (not built yet); use --policy zero|scripted"
-    )]
-    NeedsInfer(String),
+    #[error("cannot load the checkpoint {dir}: {reason}")]
+    Load { dir: String, reason: String },
 }
 
 /// A policy predicting absolute wrist poses (current camera frame).
 pub trait ChunkPolicy {
     fn name(&self) -> &str;
+    /// Forget any state carried between queries (called at the start of every episode).
+    fn reset(&self) {}
     fn predict(
         &self,
         current: &RgbImage,
         goal: &RgbImage,
         pose_in_camera: &Pose,
     ) -> Result<Vec<Pose>, PolicyError>;
+}
+
+/// A shared policy is the policy.
+impl<P: ChunkPolicy + ?Sized> ChunkPolicy for std::sync::Arc<P> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+
+    fn reset(&self) {
+        (**self).reset()
+    }
+
+    fn predict(
+        &self,
+        current: &RgbImage,
+        goal: &RgbImage,
+        pose_in_camera: &Pose,
+    ) -> Result<Vec<Pose>, PolicyError> {
+        (**self).predict(current, goal, pose_in_camera)
+    }
 }
 
 /// A policy predicting encoded actions relative to the current pose.
@@ -156,11 +174,6 @@ impl ActionPolicy for ScriptedPolicy {
         let future = self.future(pose_in_camera);
         Ok(self.repr.chunk(pose_in_camera, &future, self.chunk).actions)
     }
-}
-
-/// The extension point for trained checkpoints.
-pub fn load_checkpoint_policy(dir: &Path) -> Result<Box<dyn ChunkPolicy>, PolicyError> {
-    Err(PolicyError::NeedsInfer(dir.display().to_string()))
 }
 
 #[cfg(test)]

@@ -27,6 +27,9 @@ impl Workspace {
     }
 }
 
+/// The most a step may be slowed down to keep its joints under their velocity limits.
+pub const MAX_SLOWDOWN: f64 = 2.0;
+
 /// The limits the guard enforces.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -229,8 +232,26 @@ impl SafetyGuard {
         Ok(())
     }
 
+    /// How long the step from `q_current` to `q_next` takes: the configured step duration, or
+    /// up to [`MAX_SLOWDOWN`] times that where a joint would otherwise move too fast (the arm
+    /// slows down near singular poses; a step needing more is refused by the velocity check).
+    fn slowed_duration(&self, q_current: &[f64], q_next: &[f64]) -> f64 {
+        let base = self.limits.step_duration_s;
+        let needed = q_current
+            .iter()
+            .zip(q_next)
+            .zip(&self.arm.joints)
+            .map(|((a, b), joint)| (b - a).abs() / (joint.max_velocity * self.limits.velocity_fraction))
+            .fold(base, f64::max);
+        if needed.is_finite() {
+            needed.min(MAX_SLOWDOWN * base)
+        } else {
+            base
+        }
+    }
+
     /// The full pipeline for one step: TCP checks, IK from `q_current`, joint checks. The
-    /// duration is the configured step duration.
+    /// duration is the configured step duration, slowed down where a joint needs it.
     pub fn plan_step(&self, q_current: &[f64], target: &Pose) -> Result<JointCommand, Refusal> {
         if q_current.len() != self.arm.dof() {
             return Err(Refusal::WrongDof {
@@ -261,7 +282,7 @@ impl SafetyGuard {
                     other => other.to_string(),
                 },
             })?;
-        let duration_s = self.limits.step_duration_s;
+        let duration_s = self.slowed_duration(q_current, &solution.q);
         self.check_joint_step(q_current, &solution.q, duration_s)?;
         // IK lands within its tolerance of the target, not on it: the pose actually reached
         // must pass the same checks.
@@ -281,6 +302,33 @@ impl SafetyGuard {
             return Err(Refusal::GripperWidth { width, min, max });
         }
         Ok(())
+    }
+
+    /// Retimes one policy waypoint: the straight move from `current` to `target` in at most
+    /// `max_substeps` steps within the step limits, each still to pass [`Self::plan_step`].
+    /// A waypoint farther than `max_substeps` steps is refused whole: the target is reached
+    /// more slowly, never cut short.
+    pub fn retime_waypoint(
+        &self,
+        current: &Pose,
+        target: &Pose,
+        max_substeps: usize,
+    ) -> Result<Vec<Pose>, Refusal> {
+        let scaled = SafetyGuard {
+            arm: self.arm.clone(),
+            limits: SafetyLimits {
+                max_step_translation: self.limits.max_step_translation * max_substeps as f64,
+                max_step_rotation: self.limits.max_step_rotation * max_substeps as f64,
+                ..self.limits
+            },
+        };
+        scaled.check_tcp_step(current, target)?;
+        Ok(self.interpolate_with(
+            current,
+            target,
+            self.limits.max_step_translation,
+            self.limits.max_step_rotation,
+        ))
     }
 
     /// Splits a straight TCP motion into steps no longer than the step limits (a plan, not a

@@ -46,7 +46,7 @@ fn scripted_beats_zero_on_slide_and_hinge_opening() {
 }
 
 #[test]
-fn the_cli_prints_the_report_and_refuses_checkpoints_for_now() {
+fn the_cli_prints_the_report_and_names_a_missing_checkpoint() {
     let exe = env!("CARGO_BIN_EXE_zm-robot");
     let out = Command::new(exe)
         .args([
@@ -88,7 +88,7 @@ fn the_cli_prints_the_report_and_refuses_checkpoints_for_now() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("needs zm-infer (not built yet)"),
+        stderr.contains("cannot load the checkpoint /nonexistent"),
         "{stderr}"
     );
 }

@@ -351,6 +351,26 @@ fn random_head<R: Rng + ?Sized>(
         .get(grasps.len() / 2)
         .copied()
         .unwrap_or_else(|| Point3::from(the_part.handle_pose(0.0).translation.vector));
+    let sweep = |y: f64, k: &HandKeyframe| {
+        let panel_edge = the_part.handle_pose(k.q).translation.y + 0.06;
+        y.max(k.t_world_wrist.translation.y + 0.12)
+            .max(panel_edge + 0.2)
+    };
+    let clearance = keys.iter().fold(f64::MIN, sweep);
+    let base = egocentric_eye(rng, &reference, clearance);
+    HeadMotion::random(rng, base, frames)
+}
+
+/// Where a person's eyes are when working at `reference` (world frame, z up, the furniture's
+/// fronts facing +y): 0.4–0.65 m above it, 0.5–0.8 m away, a little to the right
+/// (bearing 0.1–0.45 rad towards +x), and at least at `clearance_y` in front. The simulator
+/// places its camera by the same rule, as the paper places its camera at an egocentric-like
+/// vantage point.
+pub fn egocentric_eye<R: Rng + ?Sized>(
+    rng: &mut R,
+    reference: &Point3<f64>,
+    clearance_y: f64,
+) -> Point3<f64> {
     let height = (reference.z + rng.random_range(0.4..0.65)).clamp(0.9, 1.75);
     let distance = rng.random_range(0.5..0.8f64);
     let across = (distance.powi(2) - (height - reference.z).powi(2))
@@ -358,18 +378,11 @@ fn random_head<R: Rng + ?Sized>(
         .sqrt()
         .max(0.15);
     let bearing = rng.random_range(0.1..0.45f64);
-    let sweep = |y: f64, k: &HandKeyframe| {
-        let panel_edge = the_part.handle_pose(k.q).translation.y + 0.06;
-        y.max(k.t_world_wrist.translation.y + 0.12)
-            .max(panel_edge + 0.2)
-    };
-    let clearance = keys.iter().fold(f64::MIN, sweep);
-    let base = Point3::new(
+    Point3::new(
         reference.x + across * bearing.sin(),
-        (reference.y + across * bearing.cos()).max(clearance),
+        (reference.y + across * bearing.cos()).max(clearance_y),
         height,
-    );
-    HeadMotion::random(rng, base, frames)
+    )
 }
 
 /// The elbow: a forearm length back from the wrist, bent towards the right shoulder.

@@ -1,13 +1,14 @@
 //! Random, seeded placement of the robot base and the camera around the task's part, as an
 //! experimenter would set up a trial: the robot stands in front of the part where it can reach
-//! the handle along the whole motion to success, and the camera looks at the handle from above
-//! and to one side (the hinge side for doors, whose handles turn towards it).
+//! the handle along the whole motion to success, and the camera looks at the handle from where
+//! a person of the training videos would stand (above, in front, a little to the right).
 
 use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use zm_datasets::pose::Pose;
 use zm_datasets::scene::{ArticulatedPart, PartKind};
 use zm_datasets::synth::camera_motion::look_at;
+use zm_datasets::synth::clip::egocentric_eye;
 
 use super::task::SimTask;
 use crate::kinematics::{ArmModel, IkOptions};
@@ -22,6 +23,9 @@ pub struct Placement {
     pub t_cw: Pose,
     /// The arm's start configuration: the gripper backed off in front of the handle.
     pub home_q: Vec<f64>,
+    /// A nominal straight-on grasp of the handle at the task's start that can follow the part
+    /// to success (the scripted grasp of the post-grasp ablations).
+    pub grasp_q: Vec<f64>,
 }
 
 /// The TCP orientation of a straight-on grasp on a handle, in the handle frame: approach into
@@ -81,18 +85,27 @@ fn try_placement<R: Rng + ?Sized>(
     let grasp_q = reachable_grasp(part, task, arm, limits, &t_bw, rng)?;
     let home_q = home_configuration(part, task, arm, &t_bw, &grasp_q, rng)?;
 
-    let eye = Point3::from(
-        reference
-            + Vector3::new(
-                camera_side * rng.random_range(0.2..0.4),
-                rng.random_range(0.45..0.65),
-                rng.random_range(0.3..0.5),
-            ),
-    );
-    let target = Point3::from(reference + Vector3::new(0.0, 0.03, 0.0));
+    // The camera stands where the people of the training videos stand (see
+    // `egocentric_eye`), clear of the part's sweep, as the paper sets its camera up.
+    let beyond = task.q_start + 1.15 * (task.q_success() - task.q_start);
+    let clearance = (0..=8)
+        .map(|k| {
+            let q = task.q_start + (beyond - task.q_start) * k as f64 / 8.0;
+            part.handle_pose(q).translation.y + 0.26
+        })
+        .fold(f64::MIN, f64::max);
+    let eye = egocentric_eye(rng, &Point3::from(reference), clearance);
+    // Looking at the handle where it starts keeps it nearest the image centre, where the
+    // affordance heuristic looks first.
+    let target = Point3::from(start.lerp(&reference, 0.3) + Vector3::new(0.0, 0.03, 0.0));
     let r_wc = look_at(&eye, &target, rng.random_range(-0.05..0.05));
     let t_cw = Pose::from_parts(Translation3::from(eye.coords), r_wc).inverse();
-    Some(Placement { t_wb, t_cw, home_q })
+    Some(Placement {
+        t_wb,
+        t_cw,
+        home_q,
+        grasp_q,
+    })
 }
 
 /// The configuration grasping the handle at the task's start, provided that one of the nominal

@@ -74,6 +74,8 @@ pub enum SimError {
     NoPart(PartKind, SynthSkill),
     #[error("no reachable robot placement found in {0} tries")]
     NoPlacement(usize),
+    #[error("scripted grasp failed: {0}")]
+    ScriptedGrasp(String),
 }
 
 /// The simulated robot and its world.
@@ -200,6 +202,23 @@ impl SimRobot {
         let q = self.state.position(self.task.part);
         let h = self.part().handle_pose(q);
         self.placement.t_cw * Point3::from(h.translation.vector)
+    }
+
+    /// A scripted successful grasp: the arm jumps to the placement's nominal grasp of the
+    /// task's handle and closes the gripper on it (for post-grasp-only evaluation).
+    pub fn scripted_grasp(&mut self) -> Result<(), SimError> {
+        self.q = self.placement.grasp_q.clone();
+        self.gripper_width = self.config.gripper.max_width;
+        self.gripper_closed = false;
+        self.hold = None;
+        self.gripper(GripperCommand::Close)
+            .map_err(|e| SimError::ScriptedGrasp(e.to_string()))?;
+        match self.hold {
+            Some(h) if h.part == self.task.part => Ok(()),
+            _ => Err(SimError::ScriptedGrasp(
+                "the nominal grasp does not close on the task's handle".into(),
+            )),
+        }
     }
 
     /// Which part the gripper holds, if any.
