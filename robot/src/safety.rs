@@ -241,7 +241,9 @@ impl SafetyGuard {
             .iter()
             .zip(q_next)
             .zip(&self.arm.joints)
-            .map(|((a, b), joint)| (b - a).abs() / (joint.max_velocity * self.limits.velocity_fraction))
+            .map(|((a, b), joint)| {
+                (b - a).abs() / (joint.max_velocity * self.limits.velocity_fraction)
+            })
             .fold(base, f64::max);
         if needed.is_finite() {
             needed.min(MAX_SLOWDOWN * base)

@@ -172,7 +172,7 @@ fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
     }
 }
 
-fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: Rgb<u8>) {
+pub fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: Rgb<u8>) {
     let steps = (x1 - x0).abs().max((y1 - y0).abs()).ceil().max(1.0) as usize;
     for i in 0..=steps {
         let t = i as f64 / steps as f64;
@@ -191,7 +191,7 @@ fn thick_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>) {
     }
 }
 
-fn rect(img: &mut RgbImage, l: u32, t: u32, r: u32, b: u32, c: Rgb<u8>) {
+pub fn rect(img: &mut RgbImage, l: u32, t: u32, r: u32, b: u32, c: Rgb<u8>) {
     let (l, t, r, b) = (l as f64, t as f64, r as f64, b as f64);
     line(img, (l, t), (r, t), c);
     line(img, (l, b), (r, b), c);
@@ -199,8 +199,8 @@ fn rect(img: &mut RgbImage, l: u32, t: u32, r: u32, b: u32, c: Rgb<u8>) {
     line(img, (r, t), (r, b), c);
 }
 
-/// Draws ASCII `s` with the 8×8 font at `scale`.
-fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, c: Rgb<u8>, scale: u32) {
+/// Draws ASCII `s` with the 8×8 font at `scale` (shared with the ablation chart).
+pub fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, c: Rgb<u8>, scale: u32) {
     for (i, ch) in s.chars().enumerate() {
         let glyph = font8x8::legacy::BASIC_LEGACY
             .get(ch as usize)

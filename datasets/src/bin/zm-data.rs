@@ -78,6 +78,22 @@ struct SynthArgs {
     /// Sparse SfM points per video (the real EPIC-Fields files hold about 10 000).
     #[arg(long, default_value_t = SynthConfig::default().points_per_video)]
     points: usize,
+    /// Rendered frame size, WIDTHxHEIGHT (EPIC's 456x256 by default).
+    #[arg(long, default_value = "456x256", value_parser = parse_size)]
+    size: (u32, u32),
+}
+
+/// `WIDTHxHEIGHT`, both positive.
+fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let (w, h) = text
+        .split_once('x')
+        .ok_or_else(|| format!("'{text}' is not WIDTHxHEIGHT"))?;
+    let w: u32 = w.parse().map_err(|_| format!("bad width in '{text}'"))?;
+    let h: u32 = h.parse().map_err(|_| format!("bad height in '{text}'"))?;
+    if w == 0 || h == 0 {
+        return Err(format!("'{text}': sizes must be positive"));
+    }
+    Ok((w, h))
 }
 
 #[derive(Args)]
@@ -121,6 +137,9 @@ struct CurateArgs {
     /// Keep frames before the first hand–object contact too.
     #[arg(long)]
     include_pre_contact: bool,
+    /// Stored frame size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "456x256", value_parser = parse_size)]
+    size: (u32, u32),
     /// Replace an existing dataset at --out.
     #[arg(long)]
     force: bool,
@@ -167,6 +186,7 @@ fn synth(a: &SynthArgs, json: bool) -> Result<()> {
         clips: a.clips,
         seed: a.seed,
         points_per_video: a.points,
+        image_size: [a.size.0, a.size.1],
         ..SynthConfig::default()
     };
     let progress = bar(json, "synth");
@@ -217,6 +237,7 @@ fn run_curate(a: &CurateArgs, json: bool) -> Result<()> {
         scale_window_px: a.scale_window,
         scale_onset_seconds: a.scale_onset,
         scale_bandwidth: a.scale_bandwidth,
+        image_size: a.size,
         ..CurateOptions::default()
     };
     if a.chunk == 0 {

@@ -1,0 +1,295 @@
+//! `results.json`, `results.md` and the README's "Results" section.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::cells::{EvalCell, Group, RowPolicy};
+use super::data::VideoSpec;
+use super::train::TrainedCell;
+use super::{AblateError, AblateOptions, chart};
+
+/// One evaluated row of one skill.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CellResult {
+    pub skill: String,
+    pub group: Group,
+    pub row: String,
+    pub successes: usize,
+    pub trials: usize,
+    /// 95 % Wilson interval of the success rate.
+    pub ci95: [f64; 2],
+    pub failures_by_stage: BTreeMap<String, usize>,
+    /// Held-out L1 of the row's policy on the synthetic human video (m + rad).
+    pub val_l1: Option<f64>,
+    /// The command that re-runs this row's evaluation.
+    pub command: String,
+}
+
+/// The whole table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Results {
+    pub options: AblateOptions,
+    pub rows: Vec<CellResult>,
+    pub policies: Vec<TrainedCell>,
+    pub wall_s: f64,
+    /// Peak resident memory of the process, bytes (Linux).
+    pub peak_rss_bytes: Option<u64>,
+    /// How the data of each skill is made by hand.
+    pub data_commands: BTreeMap<String, Vec<String>>,
+}
+
+impl Results {
+    pub fn new(
+        options: &AblateOptions,
+        rows: Vec<CellResult>,
+        policies: Vec<TrainedCell>,
+        wall_s: f64,
+    ) -> Self {
+        let data_commands = options
+            .skills
+            .iter()
+            .map(|&skill| {
+                let spec = VideoSpec {
+                    skill,
+                    clips: options.clips,
+                    seed: options.seed,
+                    image_size: options.image_size,
+                };
+                let commands = super::cells::DATA_VARIANTS
+                    .iter()
+                    .flat_map(|v| spec.commands(&options.out, v))
+                    .fold(Vec::new(), |mut all, c| {
+                        if !all.contains(&c) {
+                            all.push(c);
+                        }
+                        all
+                    });
+                (skill.name().to_string(), commands)
+            })
+            .collect();
+        Self {
+            options: options.clone(),
+            rows,
+            policies,
+            wall_s,
+            peak_rss_bytes: peak_rss_bytes(),
+            data_commands,
+        }
+    }
+}
+
+/// The `zm-robot eval` command of a row.
+pub fn eval_command(
+    cell: &EvalCell,
+    spec: &VideoSpec,
+    options: &AblateOptions,
+    checkpoint: Option<&str>,
+) -> String {
+    let mut c = format!(
+        "zm-robot eval --skill {} --trials {} --seed {}",
+        spec.skill.name(),
+        options.trials,
+        options.seed
+    );
+    match (cell.policy, checkpoint) {
+        (RowPolicy::Trained(_), Some(dir)) => c.push_str(&format!(" --checkpoint {dir}")),
+        (RowPolicy::VrbLike(_), Some(dir)) => {
+            c.push_str(&format!(" --checkpoint {dir} --policy vrb-like"))
+        }
+        (RowPolicy::Zero, _) => c.push_str(" --policy zero"),
+        (RowPolicy::Scripted, _) => c.push_str(" --policy scripted"),
+        _ => {}
+    }
+    if cell.scripted_grasp {
+        c.push_str(" --scripted-grasp");
+    } else {
+        c.push_str(&format!(" --selection {}", selection_arg(cell)));
+    }
+    c
+}
+
+fn selection_arg(cell: &EvalCell) -> &'static str {
+    match cell.selection {
+        crate::grasp::SelectionMode::AffordanceAndGrasp { .. } => "paper",
+        crate::grasp::SelectionMode::ScoreOnly => "score-only",
+        crate::grasp::SelectionMode::AffordancePointOnly => "point-only",
+    }
+}
+
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+fn pct(x: f64) -> String {
+    format!("{:.0} %", 100.0 * x)
+}
+
+/// The Markdown table (also the README's Results section).
+pub fn markdown(results: &Results) -> String {
+    let o = &results.options;
+    let skills: Vec<&str> = o.skills.iter().map(|s| s.name()).collect();
+    let mut md = String::new();
+    md.push_str(&format!(
+        "Sim ablations{}: {} trials per cell, seed {}, {} synthetic clips per skill at {}×{}, \
+         policies trained {} epoch(s) with the small preset. Wall time {:.1} min, peak RSS {}.\n\n",
+        if o.quick {
+            " (--quick smoke run: the numbers mean nothing)"
+        } else {
+            ""
+        },
+        o.trials,
+        o.seed,
+        o.clips,
+        o.image_size.0,
+        o.image_size.1,
+        o.budget.epochs,
+        results.wall_s / 60.0,
+        results
+            .peak_rss_bytes
+            .map(|b| format!("{:.2} GB", b as f64 / 1e9))
+            .unwrap_or_else(|| "n/a".into()),
+    ));
+    let mut groups: Vec<Group> = results.rows.iter().map(|r| r.group).collect();
+    groups.dedup();
+    groups.sort();
+    groups.dedup();
+    for group in groups {
+        md.push_str(&format!("**{}**\n\n| row |", group.title()));
+        for s in &skills {
+            md.push_str(&format!(" {s} |"));
+        }
+        md.push_str(" val L1 |\n|---|");
+        for _ in &skills {
+            md.push_str("---|");
+        }
+        md.push_str("---|\n");
+        let mut names: Vec<&str> = Vec::new();
+        for r in results.rows.iter().filter(|r| r.group == group) {
+            if !names.contains(&r.row.as_str()) {
+                names.push(&r.row);
+            }
+        }
+        for name in names {
+            md.push_str(&format!("| {name} |"));
+            let mut l1s = Vec::new();
+            for s in &skills {
+                match results
+                    .rows
+                    .iter()
+                    .find(|r| r.group == group && r.row == name && r.skill == *s)
+                {
+                    Some(r) => {
+                        md.push_str(&format!(
+                            " {}/{} ({}–{}) |",
+                            r.successes,
+                            r.trials,
+                            pct(r.ci95[0]),
+                            pct(r.ci95[1])
+                        ));
+                        if let Some(l) = r.val_l1 {
+                            l1s.push(format!("{l:.4}"));
+                        }
+                    }
+                    None => md.push_str(" – |"),
+                }
+            }
+            md.push_str(&format!(
+                " {} |\n",
+                if l1s.is_empty() {
+                    "–".into()
+                } else {
+                    l1s.join(" / ")
+                }
+            ));
+        }
+        md.push('\n');
+    }
+    md.push_str("**Failures by stage (whole system)**\n\n| skill | affordance | grasp | approach | post-grasp | safety |\n|---|---|---|---|---|---|\n");
+    for r in results
+        .rows
+        .iter()
+        .filter(|r| r.group == Group::WholeSystem)
+    {
+        let f = |k: &str| r.failures_by_stage.get(k).copied().unwrap_or(0);
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r.skill,
+            f("affordance"),
+            f("grasp"),
+            f("approach"),
+            f("post_grasp"),
+            f("safety")
+        ));
+    }
+    md
+}
+
+/// Writes `results.json`, `results.md` and `results.png` under `root`.
+pub fn write_all(root: &Path, results: &Results) -> Result<(), AblateError> {
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |e| AblateError::Io { path: p, source: e }
+    };
+    let json =
+        serde_json::to_vec_pretty(results).map_err(|e| AblateError::Report(e.to_string()))?;
+    let file = root.join("results.json");
+    zm_train::fsutil::write_atomic(&file, &json).map_err(io(&file))?;
+    let mut md = String::from("# Ablation results\n\n");
+    md.push_str(&markdown(results));
+    md.push_str("\n![success rates](results.png)\n\n## Re-running a cell\n\n");
+    for (skill, commands) in &results.data_commands {
+        md.push_str(&format!(
+            "Data of {skill}:\n\n```\n{}\n```\n\n",
+            commands.join("\n")
+        ));
+    }
+    md.push_str("Policies:\n\n```\n");
+    for p in &results.policies {
+        md.push_str(&format!("{}\n", p.command));
+    }
+    md.push_str("```\n\nRows:\n\n```\n");
+    for r in &results.rows {
+        md.push_str(&format!("{}\n", r.command));
+    }
+    md.push_str("```\n");
+    let file = root.join("results.md");
+    zm_train::fsutil::write_atomic(&file, md.as_bytes()).map_err(io(&file))?;
+    chart::write_chart(&root.join("results.png"), results)
+}
+
+/// Replaces the README's "Results" section (from `## Results` to the next `## `) with the
+/// table of `results`, keeping the rest of the file.
+pub fn update_readme(
+    readme: &Path,
+    results: &Results,
+    regenerate: &str,
+) -> Result<(), AblateError> {
+    let text = std::fs::read_to_string(readme).map_err(|e| AblateError::Io {
+        path: readme.into(),
+        source: e,
+    })?;
+    let section = format!(
+        "## Results\n\n<!-- generated by `{regenerate}`; do not edit by hand -->\n\n{}\n",
+        markdown(results)
+    );
+    let updated = match text.find("## Results\n") {
+        Some(start) => {
+            let rest = &text[start + 3..];
+            let end = rest
+                .find("\n## ")
+                .map(|i| start + 3 + i + 1)
+                .unwrap_or(text.len());
+            format!("{}{}{}", &text[..start], section, &text[end..])
+        }
+        None => format!("{}\n{}", text.trim_end(), format!("\n{section}")),
+    };
+    zm_train::fsutil::write_atomic(readme, updated.as_bytes()).map_err(|e| AblateError::Io {
+        path: readme.into(),
+        source: e,
+    })
+}
