@@ -62,6 +62,8 @@ pub struct SimEpisode {
     pub policy: PolicyChoice,
     pub selection: SelectionMode,
     pub max_queries: usize,
+    /// Steps executed per query; `None` executes the whole chunk, as the paper does.
+    pub steps_per_query: Option<usize>,
     /// Skip the grasp phase: the arm starts holding the handle with a nominal grasp (the
     /// paper's post-grasp comparison "after a successful grasp").
     pub scripted_grasp: bool,
@@ -76,6 +78,7 @@ impl SimEpisode {
             policy,
             selection: SelectionMode::paper(),
             max_queries: 12,
+            steps_per_query: None,
             scripted_grasp: false,
         }
     }
@@ -158,6 +161,7 @@ pub fn run_sim_episode(
     let config = ExecutorConfig {
         selection: episode.selection,
         max_queries: episode.max_queries,
+        steps_per_query: episode.steps_per_query,
         ..ExecutorConfig::default()
     };
     let task = episode.skill.name().to_string();
@@ -186,16 +190,7 @@ pub fn run_sim_episode(
 }
 
 fn failed(stage: Stage, reason: String) -> EpisodeReport {
-    EpisodeReport {
-        outcome: Outcome::Failure { stage, reason },
-        queries: 0,
-        steps: 0,
-        refusals: Vec::new(),
-        contact: None,
-        grasp: None,
-        candidates: 0,
-        progress: None,
-    }
+    EpisodeReport::empty(Outcome::Failure { stage, reason })
 }
 
 /// A failure whose contact point missed the task's handle is the affordance's failure, whatever

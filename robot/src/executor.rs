@@ -104,6 +104,22 @@ pub struct EpisodeReport {
     pub progress: Option<f64>,
 }
 
+impl EpisodeReport {
+    /// A report of nothing done yet, ending in `outcome`.
+    pub fn empty(outcome: Outcome) -> Self {
+        Self {
+            outcome,
+            queries: 0,
+            steps: 0,
+            refusals: Vec::new(),
+            contact: None,
+            grasp: None,
+            candidates: 0,
+            progress: None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExecutorConfig {
     pub selection: SelectionMode,
@@ -177,16 +193,7 @@ impl<'a> Executor<'a> {
             gripper,
             log,
             config,
-            report: EpisodeReport {
-                outcome: Outcome::Completed,
-                queries: 0,
-                steps: 0,
-                refusals: Vec::new(),
-                contact: None,
-                grasp: None,
-                candidates: 0,
-                progress: None,
-            },
+            report: EpisodeReport::empty(Outcome::Completed),
         }
     }
 

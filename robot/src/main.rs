@@ -97,8 +97,13 @@ struct Common {
     arm: String,
     #[arg(long, value_enum, default_value = "paper")]
     selection: SelectionArg,
+    /// Policy queries per episode.
     #[arg(long, default_value_t = 12)]
     max_queries: usize,
+    /// Execute only the first K steps of each chunk before querying again (default: the
+    /// whole chunk, as the paper does).
+    #[arg(long)]
+    steps_per_query: Option<usize>,
     /// Simulated camera size, WIDTHxHEIGHT.
     #[arg(long, default_value = "456x256")]
     image_size: String,
@@ -263,6 +268,7 @@ fn run(cli: Cli) -> Result<()> {
                 image_size: image_size(&common.image_size)?,
                 selection: common.selection.mode(),
                 max_queries: common.max_queries,
+                steps_per_query: common.steps_per_query,
                 scripted_grasp: common.scripted_grasp,
                 ..SimEpisode::new(skill_from_task(&skill)?, policy)
             };
@@ -317,6 +323,7 @@ fn run(cli: Cli) -> Result<()> {
                         image_size: image_size(&common.image_size)?,
                         selection: common.selection.mode(),
                         max_queries: common.max_queries,
+                        steps_per_query: common.steps_per_query,
                         scripted_grasp: common.scripted_grasp,
                         ..SimEpisode::new(skill, policy_choice(&common)?)
                     };
@@ -401,7 +408,7 @@ fn run(cli: Cli) -> Result<()> {
             let md = options.out.join("results.md");
             if let Some(readme) = readme {
                 let mut regenerate = format!(
-                    "zm-robot ablate --skills {} --trials {} --seed {} --out {}",
+                    "cargo run --release -p zm-robot -- ablate --skills {} --trials {} --seed {} --out {}",
                     options
                         .skills
                         .iter()
@@ -499,6 +506,7 @@ fn run_bridge(
         ExecutorConfig {
             selection: common.selection.mode(),
             max_queries: common.max_queries,
+            steps_per_query: common.steps_per_query,
             ..ExecutorConfig::default()
         },
     );

@@ -30,6 +30,10 @@ impl Workspace {
 /// The most a step may be slowed down to keep its joints under their velocity limits.
 pub const MAX_SLOWDOWN: f64 = 2.0;
 
+/// Planned steps use this fraction of the step limits, so IK's tolerance cannot push the pose
+/// it reaches over them.
+pub const RETIME_STEP_FRACTION: f64 = 0.9;
+
 /// The limits the guard enforces.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -246,7 +250,9 @@ impl SafetyGuard {
             })
             .fold(base, f64::max);
         if needed.is_finite() {
-            needed.min(MAX_SLOWDOWN * base)
+            // A hair over the bare quotient, so the velocity check's own division lands at or
+            // under the limit instead of a rounding error above it.
+            (needed * (1.0 + 1e-9)).min(MAX_SLOWDOWN * base)
         } else {
             base
         }
@@ -316,11 +322,14 @@ impl SafetyGuard {
         target: &Pose,
         max_substeps: usize,
     ) -> Result<Vec<Pose>, Refusal> {
+        // Steps of 90 % of the limits leave room for IK landing within its tolerance of a step's
+        // target, as [`Self::interpolate`] does; the waypoint bound is as many such steps.
+        let step = |limit: f64| RETIME_STEP_FRACTION * limit;
         let scaled = SafetyGuard {
             arm: self.arm.clone(),
             limits: SafetyLimits {
-                max_step_translation: self.limits.max_step_translation * max_substeps as f64,
-                max_step_rotation: self.limits.max_step_rotation * max_substeps as f64,
+                max_step_translation: step(self.limits.max_step_translation) * max_substeps as f64,
+                max_step_rotation: step(self.limits.max_step_rotation) * max_substeps as f64,
                 ..self.limits
             },
         };
@@ -328,8 +337,8 @@ impl SafetyGuard {
         Ok(self.interpolate_with(
             current,
             target,
-            self.limits.max_step_translation,
-            self.limits.max_step_rotation,
+            step(self.limits.max_step_translation),
+            step(self.limits.max_step_rotation),
         ))
     }
 
@@ -340,8 +349,8 @@ impl SafetyGuard {
         self.interpolate_with(
             from,
             to,
-            0.9 * l.max_step_translation,
-            0.9 * l.max_step_rotation,
+            RETIME_STEP_FRACTION * l.max_step_translation,
+            RETIME_STEP_FRACTION * l.max_step_rotation,
         )
     }
 

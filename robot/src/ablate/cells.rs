@@ -139,6 +139,8 @@ pub struct EvalCell {
     pub policy: RowPolicy,
     pub scripted_grasp: bool,
     pub selection: SelectionMode,
+    /// Steps executed per query (`None`: the whole chunk, as the paper does).
+    pub steps_per_query: Option<usize>,
 }
 
 impl EvalCell {
@@ -156,6 +158,10 @@ impl EvalCell {
     }
 }
 
+/// Steps per query of the closed-loop variant: a chunk spans 1 s of human motion, which on a
+/// door is most of its swing, so the paper's open-loop chunk is compared with re-planning.
+pub const REQUERY_STEPS: usize = 3;
+
 fn post_grasp(group: Group, name: &'static str, policy: RowPolicy) -> EvalCell {
     EvalCell {
         group,
@@ -163,6 +169,7 @@ fn post_grasp(group: Group, name: &'static str, policy: RowPolicy) -> EvalCell {
         policy,
         scripted_grasp: true,
         selection: SelectionMode::paper(),
+        steps_per_query: None,
     }
 }
 
@@ -182,6 +189,7 @@ pub fn eval_cells() -> Vec<EvalCell> {
         policy: RowPolicy::Trained(OURS_ACT),
         scripted_grasp: false,
         selection,
+        steps_per_query: None,
     };
     vec![
         post_grasp(Group::PostGrasp, "ours (SfM, relT+relO)", act(OURS)),
@@ -191,6 +199,14 @@ pub fn eval_cells() -> Vec<EvalCell> {
             "VRB-like 2-D",
             RowPolicy::VrbLike(OURS_ACT),
         ),
+        EvalCell {
+            steps_per_query: Some(REQUERY_STEPS),
+            ..post_grasp(
+                Group::PostGrasp,
+                "ours, re-querying every 3 steps",
+                act(OURS),
+            )
+        },
         post_grasp(Group::PostGrasp, "zero motion (reference)", RowPolicy::Zero),
         post_grasp(
             Group::PostGrasp,
@@ -224,6 +240,15 @@ pub fn eval_cells() -> Vec<EvalCell> {
             policy: RowPolicy::Trained(OURS_ACT),
             scripted_grasp: false,
             selection: SelectionMode::paper(),
+            steps_per_query: None,
+        },
+        EvalCell {
+            group: Group::WholeSystem,
+            name: "ZeroMimic pipeline, re-querying every 3 steps",
+            policy: RowPolicy::Trained(OURS_ACT),
+            scripted_grasp: false,
+            selection: SelectionMode::paper(),
+            steps_per_query: Some(REQUERY_STEPS),
         },
     ]
 }

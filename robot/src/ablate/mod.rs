@@ -19,6 +19,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use zm_datasets::action::DEFAULT_CHUNK;
 use zm_datasets::synth::SynthSkill;
 
 use crate::eval::{EvalReport, PolicyChoice, SimEpisode, evaluate, wilson_interval};
@@ -27,6 +28,10 @@ use cells::{EvalCell, RowPolicy, TrainCell, eval_cells, train_cells};
 use data::{VideoSpec, ensure_datasets};
 use report::{CellResult, Results};
 use train::{TrainBudget, TrainedCell, ensure_trained};
+
+/// Policy queries per episode when whole chunks execute (120 steps); a row that executes fewer
+/// steps per query gets as many steps in all.
+pub const MAX_QUERIES: usize = 12;
 
 #[derive(Debug, thiserror::Error)]
 pub enum AblateError {
@@ -195,6 +200,10 @@ fn evaluate_skill(
             let episode = SimEpisode {
                 selection: cell.selection,
                 scripted_grasp: cell.scripted_grasp,
+                steps_per_query: cell.steps_per_query,
+                max_queries: cell
+                    .steps_per_query
+                    .map_or(MAX_QUERIES, |k| MAX_QUERIES * DEFAULT_CHUNK / k.max(1)),
                 ..SimEpisode::new(spec.skill, choice)
             };
             let checkpoint = cell
@@ -216,6 +225,7 @@ fn evaluate_skill(
             let report = match cached_score(&file, options) {
                 Some(r) => r,
                 None => {
+                    let started = Instant::now();
                     let r =
                         evaluate(&episode, options.trials, options.seed, None).map_err(|e| {
                             AblateError::Eval {
@@ -223,13 +233,20 @@ fn evaluate_skill(
                                 reason: e.to_string(),
                             }
                         })?;
-                    let json = serde_json::to_vec_pretty(&r)
+                    let wall_s = started.elapsed().as_secs_f64();
+                    let mut value =
+                        serde_json::to_value(&r).map_err(|e| AblateError::Report(e.to_string()))?;
+                    value["wall_s"] = wall_s.into();
+                    let json = serde_json::to_vec_pretty(&value)
                         .map_err(|e| AblateError::Report(e.to_string()))?;
                     zm_train::fsutil::write_atomic(&file, &json).map_err(|e| AblateError::Io {
                         path: file.clone(),
                         source: e,
                     })?;
-                    RowScore::from(&r)
+                    RowScore {
+                        wall_s,
+                        ..RowScore::from(&r)
+                    }
                 }
             };
             let val_l1 = cell
@@ -245,6 +262,7 @@ fn evaluate_skill(
                 ci95: wilson_interval(report.successes, report.trials, 1.959_963_984_540_054),
                 failures_by_stage: report.failures_by_stage.clone(),
                 val_l1,
+                eval_s: report.wall_s,
                 command,
             })
         })
@@ -258,6 +276,9 @@ struct RowScore {
     trials: usize,
     seed: u64,
     failures_by_stage: std::collections::BTreeMap<String, usize>,
+    /// Seconds the row's trials took.
+    #[serde(default)]
+    wall_s: f64,
 }
 
 impl From<&EvalReport> for RowScore {
@@ -267,6 +288,7 @@ impl From<&EvalReport> for RowScore {
             trials: r.trials,
             seed: r.seed,
             failures_by_stage: r.failures_by_stage.clone(),
+            wall_s: 0.0,
         }
     }
 }
