@@ -180,8 +180,10 @@ enum Command {
         /// Trials per cell (default 50; 2 with --quick).
         #[arg(long)]
         trials: Option<usize>,
+        /// Seed of the synthetic video, the training and the trials.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Output folder: data/, policies/, eval/, results.{md,json,png}.
         #[arg(long, default_value = "out/ablate")]
         out: PathBuf,
         /// Synthetic clips per skill (default 40; 6 with --quick).

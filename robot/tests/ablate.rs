@@ -73,4 +73,22 @@ fn quick_ablation_writes_the_table_and_a_rerun_reuses_it() {
     };
     assert_eq!(strip(&first), strip(&second));
     assert!(started.elapsed().as_secs() < 60);
+
+    // Other data settings in the same folder are refused, not mixed with the cached policies.
+    let output = Command::new(exe)
+        .args([
+            "ablate",
+            "--quick",
+            "--skills",
+            "slide_opening",
+            "--clips",
+            "5",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("made with other settings"), "{stderr}");
 }

@@ -48,6 +48,8 @@ pub enum AblateError {
     },
     #[error("writing the report: {0}")]
     Report(String),
+    #[error("{} holds a table made with other settings ({what}); use another --out or delete it", dir.display())]
+    OtherRecipe { what: String, dir: PathBuf },
 }
 
 /// What to run.
@@ -102,6 +104,7 @@ pub fn run_ablation(options: &AblateOptions) -> Result<Results, AblateError> {
         path: root.clone(),
         source: e,
     })?;
+    check_same_recipe(root, options)?;
     let progress = ProgressBar::new_spinner().with_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_spinner()),
@@ -267,6 +270,44 @@ fn evaluate_skill(
             })
         })
         .collect()
+}
+
+/// What the cached datasets and policies depend on: a folder made with other settings is
+/// refused rather than silently mixed in (trials and skills may change freely).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Recipe {
+    seed: u64,
+    clips: usize,
+    image_size: (u32, u32),
+    budget: TrainBudget,
+}
+
+fn check_same_recipe(root: &Path, options: &AblateOptions) -> Result<(), AblateError> {
+    let recipe = Recipe {
+        seed: options.seed,
+        clips: options.clips,
+        image_size: options.image_size,
+        budget: options.budget,
+    };
+    let file = root.join("recipe.json");
+    if let Some(saved) = std::fs::read(&file)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Recipe>(&b).ok())
+    {
+        if saved != recipe {
+            return Err(AblateError::OtherRecipe {
+                what: format!("saved {saved:?}, asked {recipe:?}"),
+                dir: root.to_path_buf(),
+            });
+        }
+        return Ok(());
+    }
+    let json =
+        serde_json::to_vec_pretty(&recipe).map_err(|e| AblateError::Report(e.to_string()))?;
+    zm_train::fsutil::write_atomic(&file, &json).map_err(|e| AblateError::Io {
+        path: file.clone(),
+        source: e,
+    })
 }
 
 /// What the table keeps of a row's evaluation.
