@@ -144,7 +144,7 @@ pub fn markdown(results: &Results) -> String {
         "Sim ablations{}: {} trials per cell, seed {}, {} synthetic clips per skill at {}×{}, \
          policies trained {} epoch(s) with the small preset. Compute on this machine: {:.1} min of \
          training (policies one after another) and {:.1} min of trials (summed over rows, which \
-         run in parallel); the command's last run took {:.1} min, peak RSS {}.\n\n",
+         run in parallel). Wall time and memory of a run from scratch: `docs/ABLATIONS.md`.\n\n",
         if o.quick {
             " (--quick smoke run: the numbers mean nothing)"
         } else {
@@ -163,11 +163,6 @@ pub fn markdown(results: &Results) -> String {
             .sum::<f64>()
             / 60.0,
         results.rows.iter().map(|r| r.eval_s).sum::<f64>() / 60.0,
-        results.wall_s / 60.0,
-        results
-            .peak_rss_bytes
-            .map(|b| format!("{:.2} GB", b as f64 / 1e9))
-            .unwrap_or_else(|| "n/a".into()),
     ));
     let mut groups: Vec<Group> = results.rows.iter().map(|r| r.group).collect();
     groups.dedup();
