@@ -404,6 +404,60 @@ mod tests {
     }
 
     #[test]
+    fn a_waypoint_is_retimed_within_the_limits_or_refused_whole() {
+        let g = guard();
+        let here = g.arm.tcp_pose(&g.arm.home);
+        let limit = g.limits.max_step_translation;
+        // 2.5 limits away: three steps, each within 90 % of the limit, ending on the waypoint.
+        let near = Pose::translation(0.0, 2.5 * limit, 0.0) * here;
+        let steps = g
+            .retime_waypoint(&here, &near, 3)
+            .expect("within three steps");
+        assert_eq!(steps.len(), 3);
+        let mut from = here;
+        for step in &steps {
+            g.check_tcp_step(&from, step)
+                .expect("each step within the limits");
+            let length = (step.translation.vector - from.translation.vector).norm();
+            assert!(length <= RETIME_STEP_FRACTION * limit + 1e-12, "{length}");
+            from = *step;
+        }
+        assert!((from.translation.vector - near.translation.vector).norm() < 1e-12);
+        // 3 limits away does not fit three 90 % steps: refused, not shortened.
+        let far = Pose::translation(0.0, 3.0 * limit, 0.0) * here;
+        assert!(matches!(
+            g.retime_waypoint(&here, &far, 3),
+            Err(Refusal::TranslationStep { .. })
+        ));
+        let nan = Pose::translation(f64::NAN, 0.0, 0.0);
+        assert!(matches!(
+            g.retime_waypoint(&here, &nan, 3),
+            Err(Refusal::NonFinite { .. })
+        ));
+    }
+
+    #[test]
+    fn a_fast_joint_step_is_slowed_down_at_most_twice() {
+        let g = guard();
+        let q = g.arm.home.clone();
+        let limit = g.arm.joints[0].max_velocity * g.limits.velocity_fraction;
+        let base = g.limits.step_duration_s;
+        let mut q_next = q.clone();
+        q_next[0] += 1.5 * limit * base;
+        let slowed = g.slowed_duration(&q, &q_next);
+        assert!((slowed - 1.5 * base).abs() < 1e-6, "{slowed}");
+        g.check_joint_step(&q, &q_next, slowed)
+            .expect("the slowed step is within the velocity limit");
+        q_next[0] = q[0] + 3.0 * limit * base;
+        let capped = g.slowed_duration(&q, &q_next);
+        assert!((capped - MAX_SLOWDOWN * base).abs() < 1e-12);
+        assert!(matches!(
+            g.check_joint_step(&q, &q_next, capped),
+            Err(Refusal::VelocityLimit { .. })
+        ));
+    }
+
+    #[test]
     fn each_limit_refuses_with_its_own_reason() {
         let g = guard();
         let q = g.arm.home.clone();
