@@ -20,7 +20,10 @@ use burn::tensor::Device;
 use serde::Deserialize;
 use serde::de::{Deserializer, MapAccess, Visitor};
 
-use super::{LerobotImportError, MappedTensor, RawTensor, apply_tensors, read_safetensors};
+use super::{
+    LerobotImportError, MappedTensor, RUNTIME_FIELDS, RawTensor, apply_tensors, read_safetensors,
+    unsupported,
+};
 use crate::act::position::sinusoid_1d;
 use crate::act::{Act, ActConfig, FeedForwardActivation};
 use crate::parity::max_abs_diff;
@@ -40,21 +43,11 @@ pub struct ImportedAct {
     pub image_shape: Vec<usize>,
 }
 
-/// Config fields that do not change the network: runtime, hub, training and processor
-/// settings. Everything else must be understood or the import fails.
+/// Fields of this policy's config that do not change the network (training and processor
+/// settings), besides the [`RUNTIME_FIELDS`] every policy has. Everything else must be
+/// understood or the import fails.
 const IGNORED_FIELDS: &[&str] = &[
-    "type",
-    "device",
-    "use_amp",
-    "use_peft",
-    "push_to_hub",
-    "repo_id",
-    "private",
-    "tags",
-    "license",
-    "pretrained_path",
     "n_action_steps",
-    "normalization_mapping",
     "pretrained_backbone_weights",
     "temporal_ensemble_coeff",
     "optimizer_lr",
@@ -152,14 +145,6 @@ impl Default for LerobotActConfig {
     }
 }
 
-fn unsupported(field: &str, value: impl fmt::Debug, why: &str) -> LerobotImportError {
-    LerobotImportError::Unsupported {
-        field: field.to_owned(),
-        value: format!("{value:?}"),
-        why: why.to_owned(),
-    }
-}
-
 /// The parsed config and the feature facts that are not part of [`ActConfig`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParsedActConfig {
@@ -181,7 +166,7 @@ pub fn parse_act_config(text: &str, path: &Path) -> Result<ParsedActConfig, Lero
     let unknown: Vec<String> = raw
         .rest
         .keys()
-        .filter(|k| !IGNORED_FIELDS.contains(&k.as_str()))
+        .filter(|k| !RUNTIME_FIELDS.contains(&k.as_str()) && !IGNORED_FIELDS.contains(&k.as_str()))
         .cloned()
         .collect();
     if !unknown.is_empty() {

@@ -29,7 +29,10 @@ use burn::tensor::{Device, Tensor};
 use serde::Deserialize;
 use serde::de::{Deserializer, MapAccess, Visitor};
 
-use super::{LerobotImportError, MappedTensor, RawTensor, apply_tensors, read_safetensors};
+use super::{
+    LerobotImportError, MappedTensor, RUNTIME_FIELDS, RawTensor, apply_tensors, read_safetensors,
+    unsupported,
+};
 use crate::diffusion::DiffusionPolicy;
 use crate::diffusion::config::{BetaSchedule, DiffusionConfig, NoiseSchedulerKind, PredictionType};
 use crate::parity::max_abs_diff;
@@ -44,20 +47,10 @@ pub struct ImportedDiffusion {
     pub camera_keys: Vec<String>,
 }
 
-/// Config fields that do not change the network: runtime, hub, training and processor
-/// settings. Everything else must be understood or the import fails.
+/// Fields of this policy's config that do not change the network (training and processor
+/// settings), besides the [`RUNTIME_FIELDS`] every policy has. Everything else must be
+/// understood or the import fails.
 const IGNORED_FIELDS: &[&str] = &[
-    "type",
-    "device",
-    "use_amp",
-    "use_peft",
-    "push_to_hub",
-    "repo_id",
-    "private",
-    "tags",
-    "license",
-    "pretrained_path",
-    "normalization_mapping",
     "drop_n_last_frames",
     // Weights come from the checkpoint; LeRobot refuses pretrained weights with GroupNorm.
     "pretrained_backbone_weights",
@@ -176,14 +169,6 @@ impl Default for LerobotDiffusionConfig {
     }
 }
 
-fn unsupported(field: &str, value: impl fmt::Debug, why: &str) -> LerobotImportError {
-    LerobotImportError::Unsupported {
-        field: field.to_owned(),
-        value: format!("{value:?}"),
-        why: why.to_owned(),
-    }
-}
-
 /// The parsed config and the feature facts that are not part of [`DiffusionConfig`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParsedDiffusionConfig {
@@ -206,7 +191,7 @@ pub fn parse_diffusion_config(
     let unknown: Vec<String> = raw
         .rest
         .keys()
-        .filter(|k| !IGNORED_FIELDS.contains(&k.as_str()))
+        .filter(|k| !RUNTIME_FIELDS.contains(&k.as_str()) && !IGNORED_FIELDS.contains(&k.as_str()))
         .cloned()
         .collect();
     if !unknown.is_empty() {

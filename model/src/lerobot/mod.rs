@@ -107,6 +107,35 @@ pub struct RawTensor {
     pub values: Vec<f32>,
 }
 
+/// Config fields of every LeRobot policy that do not change the network: runtime and hub
+/// settings, and the normalizer mapping (statistics come from their own file).
+pub(crate) const RUNTIME_FIELDS: &[&str] = &[
+    "type",
+    "device",
+    "use_amp",
+    "use_peft",
+    "push_to_hub",
+    "repo_id",
+    "private",
+    "tags",
+    "license",
+    "pretrained_path",
+    "normalization_mapping",
+];
+
+/// A config value the import refuses by name, with why.
+pub(crate) fn unsupported(
+    field: &str,
+    value: impl std::fmt::Debug,
+    why: &str,
+) -> LerobotImportError {
+    LerobotImportError::Unsupported {
+        field: field.to_owned(),
+        value: format!("{value:?}"),
+        why: why.to_owned(),
+    }
+}
+
 impl RawTensor {
     /// As burn data of the same shape (convolutions, embeddings, norms, biases).
     pub fn into_data(self) -> TensorData {
