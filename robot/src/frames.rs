@@ -41,6 +41,34 @@ pub struct IntrinsicsSpec {
     pub distortion: [f64; 4],
 }
 
+impl From<IntrinsicsSpec> for Intrinsics {
+    fn from(k: IntrinsicsSpec) -> Self {
+        Intrinsics {
+            width: k.width,
+            height: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            distortion: k.distortion,
+        }
+    }
+}
+
+impl From<Intrinsics> for IntrinsicsSpec {
+    fn from(k: Intrinsics) -> Self {
+        IntrinsicsSpec {
+            width: k.width,
+            height: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            distortion: k.distortion,
+        }
+    }
+}
+
 /// The calibration file.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -82,11 +110,8 @@ pub struct Calibration {
 
 impl Calibration {
     pub fn from_file(path: &Path) -> Result<Calibration, CalibrationError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (file, text) = crate::read_text(path)
+            .map_err(|(file, source)| CalibrationError::Io { file, source })?;
         Self::from_json_str(&text, &file)
     }
 
@@ -117,15 +142,7 @@ impl Calibration {
         }
         Ok(Calibration {
             t_bc,
-            intrinsics: Intrinsics {
-                width: k.width,
-                height: k.height,
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-                distortion: k.distortion,
-            },
+            intrinsics: k.into(),
         })
     }
 
@@ -139,15 +156,7 @@ impl Calibration {
                 translation: [t.x, t.y, t.z],
                 quaternion_wxyz: [q.w, q.i, q.j, q.k],
             },
-            intrinsics: IntrinsicsSpec {
-                width: k.width,
-                height: k.height,
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-                distortion: k.distortion,
-            },
+            intrinsics: k.into(),
         }
     }
 

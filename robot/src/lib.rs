@@ -31,3 +31,15 @@ pub mod safety;
 pub mod sim;
 pub mod trained_policy;
 pub mod vrb_like;
+
+/// A file's text with its display name, or the name and the I/O error: the first half of every
+/// JSON loader here (arms, calibrations, affordances), each with its own error type.
+pub(crate) fn read_text(
+    path: &std::path::Path,
+) -> Result<(String, String), (String, std::io::Error)> {
+    let file = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((file, text)),
+        Err(e) => Err((file, e)),
+    }
+}

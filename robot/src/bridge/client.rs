@@ -6,7 +6,6 @@ use std::time::Duration;
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
-use zm_datasets::camera::Intrinsics;
 use zm_datasets::pose::Pose;
 
 use super::protocol::{
@@ -315,15 +314,7 @@ impl Robot for BridgeRobot {
                 height,
                 data,
             },
-            intrinsics: Intrinsics {
-                width: k.width,
-                height: k.height,
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-                distortion: k.distortion,
-            },
+            intrinsics: k.into(),
             labels: None,
             time_ns,
         })

@@ -13,7 +13,6 @@ use image::codecs::jpeg::JpegEncoder;
 use super::protocol::{
     ClientMessage, PROTOCOL_VERSION, ServerMessage, WireGripperCommand, WirePose,
 };
-use crate::frames::IntrinsicsSpec;
 use crate::robot::{GripperCommand, Robot, RobotError, RobotState};
 
 const MAX_LINE: u64 = 1 << 20;
@@ -202,15 +201,7 @@ fn handle(robot: &mut dyn Robot, message: ClientMessage) -> ServerMessage {
                     depth: STANDARD.encode(depth),
                     width: frame.depth.width,
                     height: frame.depth.height,
-                    intrinsics: IntrinsicsSpec {
-                        width: k.width,
-                        height: k.height,
-                        fx: k.fx,
-                        fy: k.fy,
-                        cx: k.cx,
-                        cy: k.cy,
-                        distortion: k.distortion,
-                    },
+                    intrinsics: k.into(),
                     time_ns: frame.time_ns,
                 }
             }

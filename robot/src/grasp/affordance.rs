@@ -91,11 +91,8 @@ pub struct VrbJsonAffordance {
 
 impl VrbJsonAffordance {
     pub fn from_file(path: &Path) -> Result<Self, AffordanceError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| AffordanceError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (file, text) = crate::read_text(path)
+            .map_err(|(file, source)| AffordanceError::Io { file, source })?;
         Self::from_json_str(&text, &file)
     }
 

@@ -159,11 +159,8 @@ impl ArmModel {
     }
 
     pub fn from_file(path: &Path) -> Result<ArmModel, ArmError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ArmError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (file, text) =
+            crate::read_text(path).map_err(|(file, source)| ArmError::Io { file, source })?;
         Self::from_json_str(&text, &file)
     }
 
