@@ -38,7 +38,7 @@ def main():
     print(json.dumps({
         "arch": a.arch, "small": a.small, "threads": a.threads,
         "params": sum(p.numel() for p in policy.parameters()),
-        "median_ms": median, "p90_ms": p90,
+        "median_ms": median, "p90_ms": p90, "min_ms": xs[0],
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }))
 

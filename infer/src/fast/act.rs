@@ -1,7 +1,7 @@
 //! [`ActNetwork`]: the ACT module plus, when its trunk uses frozen batch norm, the folded
-//! channels-last trunk and image projection that replace burn's convolutions at inference.
-//! Everything after the pixel tokens (transformer encoder and decoder, action head) is the
-//! module's own code.
+//! channels-last trunk and image projection that replace burn's convolutions at inference,
+//! and, on CPUs with AVX-512, the packed transformer and action head
+//! ([`super::transformer`]). Whatever cannot be replaced runs the module's own code.
 
 use std::ops::Deref;
 
@@ -11,6 +11,7 @@ use zm_model::act::position::sinusoid_2d_tensor;
 use zm_model::act::transformer::DecoderContext;
 
 use super::conv::{FoldedConv, Nhwc, recycle};
+use super::transformer::{FastTransformer, TransformerInputs};
 use super::trunk::FastResNet;
 use crate::error::InferError;
 
@@ -26,6 +27,7 @@ struct FastTokens {
 pub struct ActNetwork {
     model: Act,
     fast: Option<FastTokens>,
+    transformer: Option<FastTransformer>,
 }
 
 impl Deref for ActNetwork {
@@ -44,13 +46,22 @@ impl ActNetwork {
             let proj = FoldedConv::fold(&model.encoder_img_feat_input_proj, None).ok()?;
             Some(FastTokens { trunk, proj })
         });
-        Self { model, fast }
+        let transformer = FastTransformer::new(&model);
+        Self {
+            model,
+            fast,
+            transformer,
+        }
     }
 
     /// Wrap `model` without folding: burn's own convolutions (the reference the fast trunk is
     /// checked and timed against).
     pub fn reference(model: Act) -> Self {
-        Self { model, fast: None }
+        Self {
+            model,
+            fast: None,
+            transformer: None,
+        }
     }
 
     /// The burn module.
@@ -61,6 +72,11 @@ impl ActNetwork {
     /// Whether the folded trunk is in use.
     pub fn is_fast(&self) -> bool {
         self.fast.is_some()
+    }
+
+    /// Whether the packed transformer is in use (post-norm ReLU ACT on an AVX-512 CPU).
+    pub fn has_fast_transformer(&self) -> bool {
+        self.transformer.is_some()
     }
 
     /// Inference with z = 0: `[B, chunk, action_dim]`, through the folded trunk when there is
@@ -122,12 +138,31 @@ impl ActNetwork {
             .val()
             .reshape([1, n_1d, d]);
         let pos = Tensor::cat(vec![pos_1d, pixel_pos], 1);
-        let memory = m.encoder.forward(Tensor::cat(tokens, 1), Some(&pos), None);
         let query_pos = m
             .decoder_pos_embed
             .weight
             .val()
             .reshape([1, c.chunk_size, d]);
+        if let Some(fast) = &self.transformer {
+            let host = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().ok();
+            if let (Some(tokens), Some(positions), Some(query_positions)) = (
+                host(Tensor::cat(tokens.clone(), 1)),
+                host(pos.clone()),
+                host(query_pos.clone()),
+            ) {
+                let actions = fast.forward(TransformerInputs {
+                    tokens,
+                    positions: &positions,
+                    query_positions: &query_positions,
+                    batch: b,
+                });
+                return Tensor::from_data(
+                    TensorData::new(actions, [b, c.chunk_size, c.action_dim]),
+                    &device,
+                );
+            }
+        }
+        let memory = m.encoder.forward(Tensor::cat(tokens, 1), Some(&pos), None);
         let ctx = DecoderContext {
             memory: &memory,
             memory_pos: &pos,

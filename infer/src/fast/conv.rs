@@ -3,6 +3,11 @@
 //! C_out]` right-hand side of one gemm, and the epilogue (bias, residual, ReLU) fused: the
 //! output buffer starts as bias (+ residual) and the gemm accumulates into it.
 //!
+//! With AVX-512 the product is [`super::sgemm`]: the weights are packed once more into its
+//! panels and the patches are read in place from the zero-padded input, one run per kernel
+//! row, so there is no im2col (but for the 3-channel stem, whose runs would be too short).
+//! Elsewhere the `gemm` crate multiplies im2col patches.
+//!
 //! Why: burn flex's conv2d spends ~40 % of the ResNet trunk outside its gemm (NCHW↔NHWC copies,
 //! weight re-layout and fresh im2col buffers per call, the separate norm passes), see the
 //! profile in the report.
@@ -12,6 +17,7 @@ use burn::nn::conv::Conv2d;
 use gemm::{Parallelism, gemm};
 use rayon::prelude::*;
 
+use super::sgemm::{self, Epilogue, Lhs, PackedRhs, Run};
 use crate::error::InferError;
 
 thread_local! {
@@ -25,7 +31,7 @@ thread_local! {
 const POOL_LEN: usize = 8;
 
 /// A buffer of `len` values with unspecified contents (the caller overwrites every value).
-fn take(len: usize) -> Vec<f32> {
+pub(super) fn take(len: usize) -> Vec<f32> {
     let reused = POOL.with(|p| {
         let mut p = p.borrow_mut();
         let best = (0..p.len())
@@ -91,6 +97,8 @@ impl Nhwc {
 pub struct FoldedConv {
     /// `[k·k·c_in, c_out]`, row `(ky·k + kx)·c_in + ci`.
     weight: Vec<f32>,
+    /// The same weights packed for [`sgemm::gemm`], when this CPU has AVX-512.
+    packed: Option<PackedRhs>,
     /// `[c_out]`.
     bias: Vec<f32>,
     c_in: usize,
@@ -147,6 +155,7 @@ impl FoldedConv {
             .map(|co| own_bias[co] * scale[co] + shift[co])
             .collect();
         Ok(Self {
+            packed: PackedRhs::new(&weight, k * k * c_in, c_out),
             weight,
             bias,
             c_in,
@@ -167,16 +176,117 @@ impl FoldedConv {
         let (k, s, p) = (self.k, self.stride, self.pad);
         let ho = (x.h + 2 * p - k) / s + 1;
         let wo = (x.w + 2 * p - k) / s + 1;
-        let m = x.n * ho * wo;
-        let kk = k * k * self.c_in;
-        let direct = k == 1 && s == 1 && p == 0;
-        let patches = if direct {
-            Vec::new()
-        } else {
-            self.im2col(x, ho, wo)
+        let mut out = take(x.n * ho * wo * self.c_out);
+        let epilogue = Epilogue {
+            bias: Some(&self.bias),
+            residual: residual.map(|r| &r.data[..]),
+            relu,
         };
-        let lhs: &[f32] = if direct { &x.data } else { &patches };
-        let mut out = take(m * self.c_out);
+        match &self.packed {
+            Some(rhs) if self.c_in * k >= MIN_RUN => {
+                self.in_place(rhs, x, (ho, wo), &mut out, epilogue)
+            }
+            Some(rhs) => self.through_patches(rhs, x, (ho, wo), &mut out, epilogue),
+            None => self.with_gemm_crate(x, (ho, wo), &mut out, residual, relu),
+        }
+        Nhwc {
+            data: out,
+            n: x.n,
+            h: ho,
+            w: wo,
+            c: self.c_out,
+        }
+    }
+
+    /// Whether the patches are `x` itself (1×1, stride 1, no padding).
+    fn is_pointwise(&self) -> bool {
+        self.k == 1 && self.stride == 1 && self.pad == 0
+    }
+
+    /// `out = epilogue(conv(x))` reading every patch in place from the zero-padded input:
+    /// output pixel rows point at their window's top-left cell, and kernel row `ky` is one run
+    /// of `k·c_in` contiguous values `ky` padded rows further on.
+    fn in_place(
+        &self,
+        rhs: &PackedRhs,
+        x: &Nhwc,
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+        epilogue: Epilogue<'_>,
+    ) {
+        let (k, s, c) = (self.k, self.stride, x.c);
+        let padded = pad(x, self.pad);
+        let source = padded.as_ref().unwrap_or(x);
+        let (hp, wp) = (source.h, source.w);
+        let offsets: Vec<usize> = (0..x.n)
+            .flat_map(|img| {
+                (0..ho).flat_map(move |oy| {
+                    (0..wo).map(move |ox| ((img * hp + oy * s) * wp + ox * s) * c)
+                })
+            })
+            .collect();
+        let runs: Vec<Run> = (0..k)
+            .map(|ky| Run {
+                offset: ky * wp * c,
+                rhs_row: ky * k * c,
+            })
+            .collect();
+        let lhs = Lhs {
+            data: &source.data,
+            row_offsets: &offsets,
+            runs: &runs,
+            run_len: k * c,
+        };
+        sgemm::gemm(&lhs, rhs, out, self.c_out, epilogue);
+        if let Some(p) = padded {
+            recycle(p.data);
+        }
+    }
+
+    /// `out = epilogue(patches · weight)`, for convolutions whose in-place runs would be too
+    /// short (the 3-channel stem).
+    fn through_patches(
+        &self,
+        rhs: &PackedRhs,
+        x: &Nhwc,
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+        epilogue: Epilogue<'_>,
+    ) {
+        let kk = self.k * self.k * self.c_in;
+        let patches = if self.is_pointwise() {
+            None
+        } else {
+            Some(self.im2col(x, ho, wo))
+        };
+        let offsets = Lhs::dense_offsets(x.n * ho * wo, kk);
+        let lhs = Lhs {
+            data: patches.as_deref().unwrap_or(&x.data),
+            row_offsets: &offsets,
+            runs: &[Run {
+                offset: 0,
+                rhs_row: 0,
+            }],
+            run_len: kk,
+        };
+        sgemm::gemm(&lhs, rhs, out, self.c_out, epilogue);
+        if let Some(p) = patches {
+            recycle(p);
+        }
+    }
+
+    /// `out = relu?(patches · weight + bias + residual?)` on the `gemm` crate (CPUs without
+    /// AVX-512): the output starts as bias (+ residual) and the gemm accumulates into it.
+    fn with_gemm_crate(
+        &self,
+        x: &Nhwc,
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+        residual: Option<&Nhwc>,
+        relu: bool,
+    ) {
+        let m = x.n * ho * wo;
+        let kk = self.k * self.k * self.c_in;
         out.par_chunks_mut(self.c_out)
             .enumerate()
             .for_each(|(i, row)| {
@@ -190,6 +300,12 @@ impl FoldedConv {
                     }
                 }
             });
+        let patches = if self.is_pointwise() {
+            None
+        } else {
+            Some(self.im2col(x, ho, wo))
+        };
+        let lhs = patches.as_deref().unwrap_or(&x.data);
         // SAFETY: `out` is `m × c_out`, `lhs` is `m × kk` and `weight` is `kk × c_out`, all
         // row-major and contiguous, as the strides passed say; nothing else aliases `out`.
         unsafe {
@@ -215,19 +331,12 @@ impl FoldedConv {
                 Parallelism::Rayon(rayon::current_num_threads()),
             );
         }
-        if !direct {
-            recycle(patches);
+        if let Some(p) = patches {
+            recycle(p);
         }
         if relu {
             out.par_chunks_mut(4096)
                 .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(0.0)));
-        }
-        Nhwc {
-            data: out,
-            n: x.n,
-            h: ho,
-            w: wo,
-            c: self.c_out,
         }
     }
 
@@ -273,6 +382,40 @@ impl FoldedConv {
             });
         patches
     }
+}
+
+/// Runs shorter than this (the 3-channel stem's 7×3) go through im2col: a register tile
+/// reloads its sums after every run, which costs too much on runs this short.
+const MIN_RUN: usize = 16;
+
+/// `x` with `p` zero cells around every image (`None` when `p` is 0).
+fn pad(x: &Nhwc, p: usize) -> Option<Nhwc> {
+    if p == 0 {
+        return None;
+    }
+    let (hp, wp, c) = (x.h + 2 * p, x.w + 2 * p, x.c);
+    let mut data = take(x.n * hp * wp * c);
+    data.par_chunks_mut(wp * c)
+        .enumerate()
+        .for_each(|(row, dst)| {
+            let (img, y) = (row / hp, row % hp);
+            // Reused buffers hold stale values: the border is written, not assumed.
+            if y < p || y >= x.h + p {
+                dst.fill(0.0);
+                return;
+            }
+            dst[..p * c].fill(0.0);
+            dst[(x.w + p) * c..].fill(0.0);
+            let src = &x.data[(img * x.h + y - p) * x.w * c..][..x.w * c];
+            dst[p * c..(x.w + p) * c].copy_from_slice(src);
+        });
+    Some(Nhwc {
+        data,
+        n: x.n,
+        h: hp,
+        w: wp,
+        c,
+    })
 }
 
 fn unsupported(what: &str) -> InferError {

@@ -1,11 +1,15 @@
 //! The deploy path's own fast pieces, each checked against the burn module it replaces.
 //!
-//! - [`conv`]: channels-last convolutions with folded norm and fused epilogue, on `gemm`.
+//! - [`sgemm`]: the AVX-512 matrix product on pre-packed weights that the others run on.
+//! - [`conv`]: channels-last convolutions with folded norm and fused epilogue.
 //! - [`trunk`]: ACT's frozen-BN ResNet-18 on them.
+//! - [`transformer`]: ACT's encoder, decoder and action head on it.
 //! - [`act`]: ACT inference with that trunk ([`ActNetwork`]).
 
 pub mod act;
 pub mod conv;
+pub mod sgemm;
+pub mod transformer;
 pub mod trunk;
 
 pub use act::ActNetwork;

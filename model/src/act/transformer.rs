@@ -56,8 +56,14 @@ impl FeedForward {
     }
 }
 
+/// The epsilon of every layer norm in ACT (PyTorch's default), for code that re-implements
+/// the norms (burn keeps the module's own private).
+pub const LAYER_NORM_EPSILON: f64 = 1e-5;
+
 fn layer_norm(d: usize, device: &Device) -> LayerNorm {
-    LayerNormConfig::new(d).with_epsilon(1e-5).init(device)
+    LayerNormConfig::new(d)
+        .with_epsilon(LAYER_NORM_EPSILON)
+        .init(device)
 }
 
 /// One encoder block: self-attention and feed-forward, each with a residual and a norm.
