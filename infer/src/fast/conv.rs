@@ -18,6 +18,7 @@ use gemm::{Parallelism, gemm};
 use rayon::prelude::*;
 
 use super::sgemm::{self, Epilogue, Lhs, PackedRhs, Run};
+use super::winograd::WinogradConv;
 use crate::error::InferError;
 
 thread_local! {
@@ -99,6 +100,8 @@ pub struct FoldedConv {
     weight: Vec<f32>,
     /// The same weights packed for [`sgemm::gemm`], when this CPU has AVX-512.
     packed: Option<PackedRhs>,
+    /// The same convolution in the Winograd domain, for 3×3 stride-1 ones on AVX-512.
+    winograd: Option<WinogradConv>,
     /// `[c_out]`.
     bias: Vec<f32>,
     c_in: usize,
@@ -151,11 +154,15 @@ impl FoldedConv {
                 }
             }
         }
-        let bias = (0..c_out)
+        let bias: Vec<f32> = (0..c_out)
             .map(|co| own_bias[co] * scale[co] + shift[co])
             .collect();
+        let winograd = (k == 3 && conv.stride[0] == 1 && pad == 1)
+            .then(|| WinogradConv::new(&weight, &bias, c_in, c_out))
+            .flatten();
         Ok(Self {
             packed: PackedRhs::new(&weight, k * k * c_in, c_out),
+            winograd,
             weight,
             bias,
             c_in,
@@ -173,6 +180,9 @@ impl FoldedConv {
 
     /// `relu?(conv(x) + bias + residual?)`. The residual, when given, has the output's shape.
     pub fn forward(&self, x: &Nhwc, residual: Option<&Nhwc>, relu: bool) -> Nhwc {
+        if let Some(w) = &self.winograd {
+            return w.forward(x, residual, relu);
+        }
         let (k, s, p) = (self.k, self.stride, self.pad);
         let ho = (x.h + 2 * p - k) / s + 1;
         let wo = (x.w + 2 * p - k) / s + 1;

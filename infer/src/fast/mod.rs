@@ -2,6 +2,7 @@
 //!
 //! - [`sgemm`]: the AVX-512 matrix product on pre-packed weights that the others run on.
 //! - [`conv`]: channels-last convolutions with folded norm and fused epilogue.
+//! - [`winograd`]: 3×3 stride-1 convolutions by Winograd's F(2×2, 3×3) on it.
 //! - [`trunk`]: ACT's frozen-BN ResNet-18 on them.
 //! - [`transformer`]: ACT's encoder, decoder and action head on it.
 //! - [`act`]: ACT inference with that trunk ([`ActNetwork`]).
@@ -11,5 +12,6 @@ pub mod conv;
 pub mod sgemm;
 pub mod transformer;
 pub mod trunk;
+pub mod winograd;
 
 pub use act::ActNetwork;

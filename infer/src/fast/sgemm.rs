@@ -169,6 +169,29 @@ pub struct Epilogue<'a> {
 /// too short: the callers build these from shapes they have checked, so a violation is a bug,
 /// not bad input.
 pub fn gemm(lhs: &Lhs<'_>, rhs: &PackedRhs, c: &mut [f32], ldc: usize, epilogue: Epilogue<'_>) {
+    gemm_with(lhs, rhs, c, ldc, epilogue, true);
+}
+
+/// [`gemm`] without splitting it across threads: for callers that already run on every thread
+/// (one product per attention head, per Winograd block).
+pub fn gemm_on_this_thread(
+    lhs: &Lhs<'_>,
+    rhs: &PackedRhs,
+    c: &mut [f32],
+    ldc: usize,
+    epilogue: Epilogue<'_>,
+) {
+    gemm_with(lhs, rhs, c, ldc, epilogue, false);
+}
+
+fn gemm_with(
+    lhs: &Lhs<'_>,
+    rhs: &PackedRhs,
+    c: &mut [f32],
+    ldc: usize,
+    epilogue: Epilogue<'_>,
+    split: bool,
+) {
     let m = lhs.row_offsets.len();
     let n = rhs.n;
     let c_len = m.saturating_sub(1) * ldc + n;
@@ -203,7 +226,7 @@ pub fn gemm(lhs: &Lhs<'_>, rhs: &PackedRhs, c: &mut [f32], ldc: usize, epilogue:
     let empty = lhs.run_len == 0 || lhs.runs.is_empty();
     let macs = m * n * lhs.run_len * lhs.runs.len();
     let threads = rayon::current_num_threads();
-    if empty || threads == 1 || macs < PARALLEL_MIN_MACS {
+    if empty || !split || threads == 1 || macs < PARALLEL_MIN_MACS {
         let target = Target {
             c: out.get(),
             ldc,

@@ -152,7 +152,7 @@ impl Attention {
                     runs: &ONE_RUN,
                     run_len: hd,
                 };
-                sgemm::gemm(&lhs, &keys_t, &mut scores, lk, Epilogue::default());
+                sgemm::gemm_on_this_thread(&lhs, &keys_t, &mut scores, lk, Epilogue::default());
                 softmax_rows(&mut scores, lk, 1.0 / (hd as f32).sqrt());
                 let values = PackedRhs::from_fn(lk, hd, |j, c| v[(b * lk + j) * d + col + c])
                     .expect("AVX-512 was found when the transformer was built");
@@ -163,7 +163,13 @@ impl Attention {
                     runs: &ONE_RUN,
                     run_len: lk,
                 };
-                sgemm::gemm(&weights, &values, &mut context, hd, Epilogue::default());
+                sgemm::gemm_on_this_thread(
+                    &weights,
+                    &values,
+                    &mut context,
+                    hd,
+                    Epilogue::default(),
+                );
                 (pair, context)
             })
             .collect();
