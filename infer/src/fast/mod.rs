@@ -7,9 +7,10 @@
 //! - [`transformer`]: ACT's encoder, decoder and action head on it.
 //! - [`act`]: ACT inference with that trunk ([`ActNetwork`]).
 
+pub use zm_sgemm as sgemm;
+
 pub mod act;
 pub mod conv;
-pub mod sgemm;
 pub mod transformer;
 pub mod trunk;
 pub mod winograd;

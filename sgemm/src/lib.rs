@@ -1,4 +1,4 @@
-//! The deploy path's own single-precision matrix product, `C = epilogue(C, A·B)`, for CPUs
+//! zeromimic-rs's own single-precision matrix product, `C = epilogue(C, A·B)`, for CPUs
 //! with AVX-512.
 //!
 //! Why not the `gemm` crate: on the 2-core AVX-512 box its kernels reach about 55 % of the
@@ -19,6 +19,10 @@
 //! `gemm` crate (whose kernels cover NEON and AVX2).
 
 use rayon::prelude::*;
+
+mod strided;
+
+pub use strided::{Strided, gemm_strided};
 
 /// Columns per packed panel: four 16-lane vectors.
 pub const NR: usize = 64;
