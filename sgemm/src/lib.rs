@@ -20,10 +20,6 @@
 
 use rayon::prelude::*;
 
-mod strided;
-
-pub use strided::{Strided, gemm_strided};
-
 /// Columns per packed panel: four 16-lane vectors.
 pub const NR: usize = 64;
 /// Rows per register tile.
