@@ -96,12 +96,7 @@ impl Nhwc {
 /// A convolution with its norm folded in, ready for [`FoldedConv::forward`].
 #[derive(Debug, Clone)]
 pub struct FoldedConv {
-    /// `[k·k·c_in, c_out]`, row `(ky·k + kx)·c_in + ci`.
-    weight: Vec<f32>,
-    /// The same weights packed for [`sgemm::gemm`], when this CPU has AVX-512.
-    packed: Option<PackedRhs>,
-    /// The same convolution in the Winograd domain, for 3×3 stride-1 ones on AVX-512.
-    winograd: Option<WinogradConv>,
+    weights: Weights,
     /// `[c_out]`.
     bias: Vec<f32>,
     c_in: usize,
@@ -109,6 +104,17 @@ pub struct FoldedConv {
     k: usize,
     stride: usize,
     pad: usize,
+}
+
+/// The folded weights in the one form the forward uses (one copy kept, not three).
+#[derive(Debug, Clone)]
+enum Weights {
+    /// `[k·k·c_in, c_out]`, row `(ky·k + kx)·c_in + ci`, for the `gemm` crate (no AVX-512).
+    Plain(Vec<f32>),
+    /// The same, packed for [`sgemm::gemm`].
+    Packed(PackedRhs),
+    /// 3×3 stride-1 padding-1 convolutions, in the Winograd domain (on AVX-512).
+    Winograd(WinogradConv),
 }
 
 fn values<const D: usize>(t: burn::tensor::Tensor<D>) -> Result<Vec<f32>, InferError> {
@@ -160,10 +166,15 @@ impl FoldedConv {
         let winograd = (k == 3 && conv.stride[0] == 1 && pad == 1)
             .then(|| WinogradConv::new(&weight, &bias, c_in, c_out))
             .flatten();
+        let weights = match winograd {
+            Some(w) => Weights::Winograd(w),
+            None => match PackedRhs::new(&weight, k * k * c_in, c_out) {
+                Some(packed) => Weights::Packed(packed),
+                None => Weights::Plain(weight),
+            },
+        };
         Ok(Self {
-            packed: PackedRhs::new(&weight, k * k * c_in, c_out),
-            winograd,
-            weight,
+            weights,
             bias,
             c_in,
             c_out,
@@ -180,7 +191,7 @@ impl FoldedConv {
 
     /// `relu?(conv(x) + bias + residual?)`. The residual, when given, has the output's shape.
     pub fn forward(&self, x: &Nhwc, residual: Option<&Nhwc>, relu: bool) -> Nhwc {
-        if let Some(w) = &self.winograd {
+        if let Weights::Winograd(w) = &self.weights {
             return w.forward(x, residual, relu);
         }
         let (k, s, p) = (self.k, self.stride, self.pad);
@@ -192,12 +203,16 @@ impl FoldedConv {
             residual: residual.map(|r| &r.data[..]),
             relu,
         };
-        match &self.packed {
-            Some(rhs) if self.c_in * k >= MIN_RUN => {
+        match &self.weights {
+            // Returned above.
+            Weights::Winograd(_) => {}
+            Weights::Packed(rhs) if self.c_in * k >= MIN_RUN => {
                 self.in_place(rhs, x, (ho, wo), &mut out, epilogue)
             }
-            Some(rhs) => self.through_patches(rhs, x, (ho, wo), &mut out, epilogue),
-            None => self.with_gemm_crate(x, (ho, wo), &mut out, residual, relu),
+            Weights::Packed(rhs) => self.through_patches(rhs, x, (ho, wo), &mut out, epilogue),
+            Weights::Plain(weight) => {
+                self.with_gemm_crate(weight, x, (ho, wo), &mut out, residual, relu)
+            }
         }
         Nhwc {
             data: out,
@@ -289,6 +304,7 @@ impl FoldedConv {
     /// AVX-512): the output starts as bias (+ residual) and the gemm accumulates into it.
     fn with_gemm_crate(
         &self,
+        weight: &[f32],
         x: &Nhwc,
         (ho, wo): (usize, usize),
         out: &mut [f32],
@@ -330,7 +346,7 @@ impl FoldedConv {
                 lhs.as_ptr(),
                 1,
                 kk as isize,
-                self.weight.as_ptr(),
+                weight.as_ptr(),
                 1,
                 self.c_out as isize,
                 1.0,
