@@ -123,6 +123,8 @@ pub struct BenchReport {
     pub peak_rss_mib: f64,
     /// Backend and build facts.
     pub backend: Backend,
+    /// Which of the network's parts left burn's modules for the deploy path's own kernels.
+    pub deploy_path: String,
     /// `/proc/loadavg` 1-minute load before and after (a loaded machine slows every figure).
     pub load_average: [f64; 2],
 }
@@ -159,6 +161,7 @@ pub fn bench_network(
         Network::Act(_) => None,
         Network::Diffusion(m) => Some(m.sampler().timesteps().len()),
     };
+    let deploy_path = deploy_path(&network);
     let [h, w] = image_hw;
     let input = || NormalizedInput {
         state: Some(host_tensor(
@@ -199,6 +202,7 @@ pub fn bench_network(
         predict: Timing::of(&predict_times),
         peak_rss_mib: peak_rss_mib().unwrap_or(f64::NAN),
         backend: backend(),
+        deploy_path,
         load_average: [load_before, load_average()],
     })
 }
@@ -265,6 +269,28 @@ fn load_average() -> f64 {
         .ok()
         .and_then(|s| s.split_whitespace().next()?.parse().ok())
         .unwrap_or(f64::NAN)
+}
+
+fn deploy_path(network: &Network) -> String {
+    let Network::Act(act) = network else {
+        return "burn modules".into();
+    };
+    let mut parts = Vec::new();
+    if act.is_fast() {
+        parts.push(if zm_sgemm::avx512_available() {
+            "folded channels-last trunk (3×3 stride-1 by Winograd F(2×2, 3×3))"
+        } else {
+            "folded channels-last trunk"
+        });
+    }
+    if act.has_fast_transformer() {
+        parts.push("packed transformer");
+    }
+    match (parts.is_empty(), zm_sgemm::avx512_available()) {
+        (true, _) => "burn modules".into(),
+        (false, true) => format!("{} on zm-sgemm (AVX-512)", parts.join(" + ")),
+        (false, false) => format!("{} on the gemm crate", parts.join(" + ")),
+    }
 }
 
 fn backend() -> Backend {

@@ -107,7 +107,8 @@ impl Clone for PackedRhs {
     }
 }
 
-fn avx512_available() -> bool {
+/// Whether this CPU runs the packed product (AVX-512F); without it [`PackedRhs`] is never made.
+pub fn avx512_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx512f")

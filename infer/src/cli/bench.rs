@@ -116,6 +116,7 @@ pub fn run(args: BenchArgs) -> Result<(), InferError> {
             report.load_average[0],
             report.load_average[1],
         );
+        println!("deploy path: {}", report.deploy_path);
     }
     Ok(())
 }
