@@ -223,7 +223,7 @@ fn gemm_with(
         },
         None => Start::Accumulate,
     };
-    let out = Out(c.as_mut_ptr());
+    let out = Out::new(c);
     let empty = lhs.run_len == 0 || lhs.runs.is_empty();
     let macs = m * n * lhs.run_len * lhs.runs.len();
     let threads = rayon::current_num_threads();
@@ -261,17 +261,25 @@ fn gemm_with(
     });
 }
 
-/// `c`'s start, shared by the threads that write disjoint parts of it.
-#[derive(Clone, Copy)]
-struct Out(*mut f32);
+/// An output buffer's start, shared by threads that each write their own disjoint part of it
+/// (rows of a product here, Winograd tiles in `zm-infer`). Whoever dereferences it promises
+/// that the parts are disjoint and that the buffer outlives the threads.
+#[derive(Debug, Clone, Copy)]
+pub struct Out(*mut f32);
 
-// SAFETY: only used by `gemm`, whose threads write disjoint rows.
+// SAFETY: a plain pointer; the dereferencing code upholds the disjointness contract above.
 unsafe impl Send for Out {}
 // SAFETY: as above.
 unsafe impl Sync for Out {}
 
 impl Out {
-    fn get(self) -> *mut f32 {
+    /// The start of `buffer`.
+    pub fn new(buffer: &mut [f32]) -> Self {
+        Self(buffer.as_mut_ptr())
+    }
+
+    /// The pointer.
+    pub fn get(self) -> *mut f32 {
         self.0
     }
 }

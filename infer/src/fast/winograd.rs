@@ -12,7 +12,7 @@
 use rayon::prelude::*;
 
 use super::conv::{Nhwc, recycle, take};
-use super::sgemm::{self, Epilogue, Lhs, PackedRhs, Run};
+use super::sgemm::{self, Epilogue, Lhs, Out, PackedRhs, Run};
 
 /// Transformed tile positions.
 const XI: usize = 16;
@@ -82,7 +82,7 @@ impl WinogradConv {
         let blocks = tiles.div_ceil(fit).div_ceil(threads) * threads;
         let per_block = tiles.div_ceil(blocks).max(1);
         let mut out = take(x.n * x.h * x.w * self.c_out);
-        let target = Out(out.as_mut_ptr());
+        let target = Out::new(&mut out);
         (0..tiles.div_ceil(per_block))
             .into_par_iter()
             .for_each(|block| {
@@ -279,21 +279,6 @@ fn finish(dst: &mut [f32], sums: &[f32], bias: &[f32], skip: Option<&[f32]>, rel
                 *o = if relu { v.max(0.0) } else { v };
             }
         }
-    }
-}
-
-/// The output's start, shared by the blocks that write disjoint tiles of it.
-#[derive(Clone, Copy)]
-struct Out(*mut f32);
-
-// SAFETY: only used by `WinogradConv::forward`, whose blocks write disjoint pixels.
-unsafe impl Send for Out {}
-// SAFETY: as above.
-unsafe impl Sync for Out {}
-
-impl Out {
-    fn get(self) -> *mut f32 {
-        self.0
     }
 }
 
