@@ -79,7 +79,7 @@ impl WinogradConv {
         let fit = (BLOCK_BYTES / (XI * widest * 4)).max(6);
         // Whole rounds of blocks, so that no thread idles through the last one.
         let threads = rayon::current_num_threads().max(1);
-        let blocks = tiles.div_ceil(fit).div_ceil(threads) * threads;
+        let blocks = (tiles.div_ceil(fit).div_ceil(threads) * threads).max(1);
         let per_block = tiles.div_ceil(blocks).max(1);
         let mut out = take(x.n * x.h * x.w * self.c_out);
         let target = Out::new(&mut out);
