@@ -1,9 +1,9 @@
 //! zeromimic-rs's own single-precision matrix product, `C = epilogue(C, A·B)`, for CPUs
 //! with AVX-512.
 //!
-//! Why not the `gemm` crate: on the 2-core AVX-512 box its kernels reach about 55 % of the
-//! FMA peak on ACT's shapes (about 90 GFLOP/s a core), while the PyTorch peer's oneDNN/MKL
-//! reaches about 160 (the shapes' table in the report). This product closes most of that gap:
+//! Why not the `gemm` crate: on a 2-core AVX-512 Xeon, its kernels ran ACT's shapes (e.g.
+//! 14592×576×64, 240×4608×512, 242×512×3200) at 73–89 GFLOP/s on one core, where the PyTorch
+//! peer's MKL ran them at 131–162. This product runs them at 113–170, by four choices:
 //!
 //! - The right-hand side (the network's weights) is packed once at load time into 64-byte
 //!   aligned panels of [`NR`] columns ([`PackedRhs`]); nothing is packed per call.

@@ -1,16 +1,15 @@
 //! Inference convolutions owned by the deploy path: channels-last (NHWC) activations, frozen
-//! batch norm folded into the weights at load time, weights pre-packed as the `[k·k·C_in,
-//! C_out]` right-hand side of one gemm, and the epilogue (bias, residual, ReLU) fused: the
-//! output buffer starts as bias (+ residual) and the gemm accumulates into it.
+//! batch norm folded into the weights at load time, and the epilogue (bias, residual, ReLU)
+//! fused into the product, so each output is written once.
 //!
-//! With AVX-512 the product is [`super::sgemm`]: the weights are packed once more into its
-//! panels and the patches are read in place from the zero-padded input, one run per kernel
-//! row, so there is no im2col (but for the 3-channel stem, whose runs would be too short).
-//! Elsewhere the `gemm` crate multiplies im2col patches.
+//! With AVX-512 the product is [`super::sgemm`] on weights packed at load time: 3×3 stride-1
+//! convolutions go through [`super::winograd`], and the others read their patches in place from
+//! the zero-padded input, one run of `k·c_in` values per kernel row, with no im2col (the
+//! 3-channel stem's 7 runs of 21 included: measured faster than its im2col). Without AVX-512
+//! the `gemm` crate multiplies im2col patches, into an output that starts as bias (+ residual).
 //!
-//! Why: burn flex's conv2d spends ~40 % of the ResNet trunk outside its gemm (NCHW↔NHWC copies,
-//! weight re-layout and fresh im2col buffers per call, the separate norm passes), see the
-//! profile in the report.
+//! Why not burn flex's conv2d: it spent ~40 % of the ResNet trunk outside its gemm (NCHW↔NHWC
+//! copies, weight re-layout and fresh im2col buffers per call, the separate norm passes).
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
@@ -410,8 +409,8 @@ impl FoldedConv {
     }
 }
 
-/// Runs shorter than this (the 3-channel stem's 7×3) go through im2col: a register tile
-/// reloads its sums after every run, which costs too much on runs this short.
+/// Runs shorter than this go through im2col: a register tile reloads its sums after every
+/// run, which costs too much on runs this short (the stem's runs of 7×3 = 21 are just above).
 const MIN_RUN: usize = 16;
 
 /// `x` with `p` zero cells around every image (`None` when `p` is 0).
