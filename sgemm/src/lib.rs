@@ -1,9 +1,10 @@
 //! zeromimic-rs's own single-precision matrix product, `C = epilogue(C, A·B)`, for CPUs
 //! with AVX-512.
 //!
-//! Why not the `gemm` crate: on a 2-core AVX-512 Xeon, its kernels ran ACT's shapes (e.g.
-//! 14592×576×64, 240×4608×512, 242×512×3200) at 73–89 GFLOP/s on one core, where the PyTorch
-//! peer's MKL ran them at 131–162. This product runs them at 113–170, by four choices:
+//! Why not the `gemm` crate (under burn flex): on ACT's shapes it reached only about half of
+//! what the PyTorch peer's MKL reaches on the same CPU, and that gap was most of ACT's
+//! latency (`infer/bench/ratio.sh act` measures the whole network against the peer). This
+//! product closes most of it by four choices:
 //!
 //! - The right-hand side (the network's weights) is packed once at load time into 64-byte
 //!   aligned panels of [`NR`] columns ([`PackedRhs`]); nothing is packed per call.

@@ -5,7 +5,7 @@
 //! With AVX-512 the product is [`super::sgemm`] on weights packed at load time: 3×3 stride-1
 //! convolutions go through [`super::winograd`], and the others read their patches in place from
 //! the zero-padded input, one run of `k·c_in` values per kernel row, with no im2col (the
-//! 3-channel stem's 7 runs of 21 included: measured faster than its im2col). Without AVX-512
+//! 3-channel stem's 7 runs of 21 included). Without AVX-512
 //! the `gemm` crate multiplies im2col patches, into an output that starts as bias (+ residual).
 //!
 //! Why not burn flex's conv2d: it spent ~40 % of the ResNet trunk outside its gemm (NCHW↔NHWC
@@ -190,31 +190,35 @@ impl FoldedConv {
 
     /// `relu?(conv(x) + bias + residual?)`. The residual, when given, has the output's shape.
     pub fn forward(&self, x: &Nhwc, residual: Option<&Nhwc>, relu: bool) -> Nhwc {
-        if let Weights::Winograd(w) = &self.weights {
-            return w.forward(x, residual, relu);
-        }
         let (k, s, p) = (self.k, self.stride, self.pad);
         let ho = (x.h + 2 * p - k) / s + 1;
         let wo = (x.w + 2 * p - k) / s + 1;
-        let mut out = take(x.n * ho * wo * self.c_out);
         let epilogue = Epilogue {
             bias: Some(&self.bias),
             residual: residual.map(|r| &r.data[..]),
             relu,
         };
-        match &self.weights {
-            // Returned above.
-            Weights::Winograd(_) => {}
+        let fresh_output = || take(x.n * ho * wo * self.c_out);
+        let data = match &self.weights {
+            Weights::Winograd(w) => return w.forward(x, residual, relu),
             Weights::Packed(rhs) if self.c_in * k >= MIN_RUN => {
-                self.in_place(rhs, x, (ho, wo), &mut out, epilogue)
+                let mut out = fresh_output();
+                self.in_place(rhs, x, (ho, wo), &mut out, epilogue);
+                out
             }
-            Weights::Packed(rhs) => self.through_patches(rhs, x, (ho, wo), &mut out, epilogue),
+            Weights::Packed(rhs) => {
+                let mut out = fresh_output();
+                self.through_patches(rhs, x, (ho, wo), &mut out, epilogue);
+                out
+            }
             Weights::Plain(weight) => {
-                self.with_gemm_crate(weight, x, (ho, wo), &mut out, residual, relu)
+                let mut out = fresh_output();
+                self.with_gemm_crate(weight, x, (ho, wo), &mut out, residual, relu);
+                out
             }
-        }
+        };
         Nhwc {
-            data: out,
+            data,
             n: x.n,
             h: ho,
             w: wo,

@@ -189,6 +189,29 @@ impl Attention {
     }
 }
 
+/// `norm(x + attention(x + pos, x + pos, x))`: the self-attention sub-layer of both blocks,
+/// post-norm. Consumes `x`.
+fn self_attention_sublayer(
+    attention: &Attention,
+    norm: &Norm,
+    x: Vec<f32>,
+    pos: &[f32],
+    batch: usize,
+) -> Vec<f32> {
+    let qk = plus_positions(&x, pos);
+    let inputs = AttentionInputs {
+        query: &qk,
+        key: &qk,
+        value: &x,
+        batch,
+    };
+    let mut h = attention.forward(&inputs, &x);
+    recycle(qk);
+    recycle(x);
+    norm.apply(&mut h);
+    h
+}
+
 /// `softmax(scale · row)` for every row of `width`, in place.
 fn softmax_rows(x: &mut [f32], width: usize, scale: f32) {
     for row in x.chunks_exact_mut(width) {
@@ -261,17 +284,7 @@ impl EncoderBlock {
 
     /// Post-norm: `x = norm1(x + attn(x + pos, x + pos, x)); norm2(x + mlp(x))`.
     fn forward(&self, x: Vec<f32>, pos: &[f32], batch: usize) -> Vec<f32> {
-        let qk = plus_positions(&x, pos);
-        let inputs = AttentionInputs {
-            query: &qk,
-            key: &qk,
-            value: &x,
-            batch,
-        };
-        let mut h = self.attention.forward(&inputs, &x);
-        recycle(qk);
-        recycle(x);
-        self.norm1.apply(&mut h);
+        let h = self_attention_sublayer(&self.attention, &self.norm1, x, pos, batch);
         let mut out = self.mlp.forward_plus_input(&h);
         recycle(h);
         self.norm2.apply(&mut out);
@@ -310,17 +323,7 @@ impl DecoderBlock {
 
     /// Post-norm self-attention, cross-attention and MLP, as `DecoderLayer::forward`.
     fn forward(&self, x: Vec<f32>, query_pos: &[f32], memory: &Memory, batch: usize) -> Vec<f32> {
-        let qk = plus_positions(&x, query_pos);
-        let own = AttentionInputs {
-            query: &qk,
-            key: &qk,
-            value: &x,
-            batch,
-        };
-        let mut h = self.self_attention.forward(&own, &x);
-        recycle(qk);
-        recycle(x);
-        self.norms[0].apply(&mut h);
+        let h = self_attention_sublayer(&self.self_attention, &self.norms[0], x, query_pos, batch);
         let q = plus_positions(&h, query_pos);
         let cross = AttentionInputs {
             query: &q,
