@@ -1,7 +1,7 @@
 //! The folded channels-last trunk reproduces burn's ResNet-18 and ACT forward (parity-fixture
 //! weights: non-trivial frozen batch-norm statistics), and is the path `Network` runs.
 
-mod common;
+use crate::common;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use zm_infer::Network;

@@ -1,7 +1,7 @@
 //! `Policy::load` + `predict`: the pipeline is training's (checked against a hand-assembled
 //! reference), either checkpoint format loads, and bad input gets a typed error.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -2,7 +2,7 @@
 //! committed parity fixtures must reproduce the PyTorch peer's `action` (expected.json) within
 //! 1e-4, and a project checkpoint holding the same weights must give the same output.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;
