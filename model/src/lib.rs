@@ -5,6 +5,7 @@
 pub mod act;
 pub mod checkpoint;
 pub mod diffusion;
+pub mod fast_conv;
 pub mod lerobot;
 pub mod parity;
 pub mod resnet;

@@ -17,6 +17,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use crate::fast_conv::conv2d;
+
 /// Epsilon of every norm in the trunk (torchvision and LeRobot both use 1e-5).
 pub const NORM_EPS: f64 = 1e-5;
 
@@ -132,7 +134,7 @@ pub struct ResNet18 {
 impl ResNet18 {
     /// `[B, 3, H, W]` normalized images → layer4 features `[B, 512, ⌈H/32⌉, ⌈W/32⌉]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<4> {
-        let x = relu(self.bn1.forward(self.conv1.forward(images)));
+        let x = relu(self.bn1.forward(conv2d(&self.conv1, images)));
         let x = self.maxpool.forward(x);
         [&self.layer1, &self.layer2, &self.layer3, &self.layer4]
             .into_iter()
@@ -177,8 +179,8 @@ impl BasicBlock {
             Some(down) => down.forward(x.clone()),
             None => x.clone(),
         };
-        let y = relu(self.bn1.forward(self.conv1.forward(x)));
-        let y = self.bn2.forward(self.conv2.forward(y));
+        let y = relu(self.bn1.forward(conv2d(&self.conv1, x)));
+        let y = self.bn2.forward(conv2d(&self.conv2, y));
         relu(y + skip)
     }
 }
@@ -195,7 +197,7 @@ pub struct Downsample {
 impl Downsample {
     /// `norm(conv(x))`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.norm.forward(self.conv.forward(x))
+        self.norm.forward(conv2d(&self.conv, x))
     }
 }
 

@@ -77,6 +77,26 @@ impl PackedRhs {
         Some(Self { data, start, k, n })
     }
 
+    /// Pack the `k × n` matrix whose row `p` `fill(p, row)` writes (every value of `row`), or
+    /// `None` without AVX-512. For rows gathered from several places (convolution patches):
+    /// each row is assembled once, then copied into its panels in [`NR`]-wide slices.
+    pub fn from_rows(k: usize, n: usize, fill: impl Fn(usize, &mut [f32])) -> Option<Self> {
+        if !avx512_available() {
+            return None;
+        }
+        let panels = n.div_ceil(NR);
+        let mut data = vec![0.0; panels * k * NR + LANES_PER_LINE];
+        let start = data.as_ptr().align_offset(64).min(LANES_PER_LINE);
+        let mut row = vec![0.0; n];
+        for p in 0..k {
+            fill(p, &mut row);
+            for (panel, cols) in row.chunks(NR).enumerate() {
+                data[start + (panel * k + p) * NR..][..cols.len()].copy_from_slice(cols);
+            }
+        }
+        Some(Self { data, start, k, n })
+    }
+
     /// Rows of `B`.
     pub fn k(&self) -> usize {
         self.k

@@ -10,7 +10,7 @@ use zm_model::act::Act;
 use zm_model::act::position::sinusoid_2d_tensor;
 use zm_model::act::transformer::DecoderContext;
 
-use super::conv::{FoldedConv, Nhwc, recycle};
+use super::conv::{FoldedConv, Nhwc, fold, recycle};
 use super::transformer::{FastTransformer, TransformerInputs};
 use super::trunk::FastResNet;
 use crate::error::InferError;
@@ -43,7 +43,7 @@ impl ActNetwork {
     /// module's own forward runs.
     pub fn new(model: Act) -> Self {
         let fast = FastResNet::new(&model.backbone).ok().and_then(|trunk| {
-            let proj = FoldedConv::fold(&model.encoder_img_feat_input_proj, None).ok()?;
+            let proj = fold(&model.encoder_img_feat_input_proj, None).ok()?;
             Some(FastTokens { trunk, proj })
         });
         let transformer = FastTransformer::new(&model);

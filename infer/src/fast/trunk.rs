@@ -4,7 +4,7 @@
 
 use zm_model::resnet::{BasicBlock, FrozenBatchNorm2d, Norm2d, ResNet18};
 
-use super::conv::{FoldedConv, Nhwc, max_pool_3x3_s2, recycle};
+use super::conv::{FoldedConv, Nhwc, fold, max_pool_3x3_s2, recycle};
 use crate::error::InferError;
 
 #[derive(Debug, Clone)]
@@ -42,10 +42,10 @@ fn frozen(norm: &Norm2d) -> Result<&FrozenBatchNorm2d, InferError> {
 
 fn block(b: &BasicBlock) -> Result<Block, InferError> {
     Ok(Block {
-        conv1: FoldedConv::fold(&b.conv1, Some(affine(frozen(&b.bn1)?)?))?,
-        conv2: FoldedConv::fold(&b.conv2, Some(affine(frozen(&b.bn2)?)?))?,
+        conv1: fold(&b.conv1, Some(affine(frozen(&b.bn1)?)?))?,
+        conv2: fold(&b.conv2, Some(affine(frozen(&b.bn2)?)?))?,
         downsample: match &b.downsample {
-            Some(d) => Some(FoldedConv::fold(&d.conv, Some(affine(frozen(&d.norm)?)?))?),
+            Some(d) => Some(fold(&d.conv, Some(affine(frozen(&d.norm)?)?))?),
             None => None,
         },
     })
@@ -54,7 +54,7 @@ fn block(b: &BasicBlock) -> Result<Block, InferError> {
 impl FastResNet {
     /// Fold `net` (frozen batch norm everywhere), or explain why it cannot be.
     pub fn new(net: &ResNet18) -> Result<Self, InferError> {
-        let stem = FoldedConv::fold(&net.conv1, Some(affine(frozen(&net.bn1)?)?))?;
+        let stem = fold(&net.conv1, Some(affine(frozen(&net.bn1)?)?))?;
         let blocks = [&net.layer1, &net.layer2, &net.layer3, &net.layer4]
             .into_iter()
             .flatten()

@@ -4,15 +4,17 @@
 //! drop 2.25×.
 //!
 //! The tiles go in blocks sized to stay in L2: one block's input transform `V[16][tiles][c_in]`,
-//! its 16 products `M[ξ] = V[ξ]·U[ξ]` on [`super::sgemm`] (the filters `U = G·g·Gᵀ` packed at
+//! its 16 products `M[ξ] = V[ξ]·U[ξ]` on [`zm_sgemm`] (the filters `U = G·g·Gᵀ` packed at
 //! load time), and its output transform `Aᵀ·M·A` with the bias, residual and ReLU, written once
 //! into the channels-last output. The transforms' coefficients are 0, ±1 and ½, exact in
-//! binary; the results match the direct convolution to float rounding (`tests/fast_act.rs`).
+//! binary; the results match the direct convolution to float rounding (the tests below, and zm-infer's `tests/fast_act.rs`).
 
 use rayon::prelude::*;
 
-use super::conv::{Nhwc, recycle, take};
-use super::sgemm::{self, Epilogue, Lhs, Out, PackedRhs, Run};
+use zm_sgemm::{self as sgemm, Epilogue, Lhs, Out, PackedRhs, Run};
+
+use crate::buffers::{recycle, take};
+use crate::nhwc::Nhwc;
 
 /// Transformed tile positions.
 const XI: usize = 16;

@@ -1,0 +1,23 @@
+//! 2-D convolutions on channels-last (NHWC) activations, for the deploy path's ResNet trunk and
+//! for training's convolution gradients.
+//!
+//! - [`Conv`]: the forward with a fused epilogue (bias, residual, ReLU); 3×3 stride-1 through
+//!   [`winograd`], others with patches read in place ([`conv`]).
+//! - [`backward`]: the input gradient (a convolution with the flipped kernel for stride 1, a
+//!   product and a scatter otherwise) and the weight gradient, on [`zm_sgemm`].
+//! - [`Nhwc`], [`max_pool_3x3_s2`], and the per-thread buffer pool ([`take`], [`recycle`]).
+//!
+//! Everything that needs [`zm_sgemm`] answers `None` (or falls back to the `gemm` crate) on CPUs
+//! without AVX-512.
+
+pub mod backward;
+mod buffers;
+pub mod conv;
+mod max_pool;
+mod nhwc;
+pub mod winograd;
+
+pub use buffers::{recycle, take};
+pub use conv::{Conv, Geometry};
+pub use max_pool::max_pool_3x3_s2;
+pub use nhwc::Nhwc;

@@ -1,0 +1,98 @@
+//! Channels-last (NHWC) activations and the layout changes and padding around them.
+
+use rayon::prelude::*;
+
+use crate::buffers::take;
+
+/// A batch of channels-last activations `[n, h, w, c]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Nhwc {
+    /// Row-major values.
+    pub data: Vec<f32>,
+    /// Images.
+    pub n: usize,
+    /// Rows.
+    pub h: usize,
+    /// Columns.
+    pub w: usize,
+    /// Channels.
+    pub c: usize,
+}
+
+impl Nhwc {
+    /// From channels-first `[n, c, h, w]` values.
+    pub fn from_nchw(values: &[f32], n: usize, c: usize, h: usize, w: usize) -> Self {
+        assert_eq!(values.len(), n * c * h * w, "not n·c·h·w values");
+        let mut data = take(values.len());
+        transpose_images(values, &mut data, c, h * w);
+        Self { data, n, h, w, c }
+    }
+
+    /// The channels-first `[n, c, h, w]` values.
+    pub fn to_nchw(&self) -> Vec<f32> {
+        let mut out = vec![0.0; self.data.len()];
+        transpose_images(&self.data, &mut out, self.h * self.w, self.c);
+        out
+    }
+
+    /// `[n, h, w, c]` zeros.
+    pub fn zeros(n: usize, h: usize, w: usize, c: usize) -> Self {
+        let mut data = take(n * h * w * c);
+        data.fill(0.0);
+        Self { data, n, h, w, c }
+    }
+}
+
+/// Transpose every image of `src` (`rows × cols` each, row-major) into `dst` (`cols × rows`),
+/// one image per task, in square blocks so that both sides stream whole cache lines.
+fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
+    const BLOCK: usize = 16;
+    let per_image = rows * cols;
+    if per_image == 0 {
+        return;
+    }
+    dst.par_chunks_mut(per_image)
+        .zip(src.par_chunks(per_image))
+        .for_each(|(out, image)| {
+            for r0 in (0..rows).step_by(BLOCK) {
+                for c0 in (0..cols).step_by(BLOCK) {
+                    for r in r0..(r0 + BLOCK).min(rows) {
+                        let line = &image[r * cols..(r + 1) * cols];
+                        for c in c0..(c0 + BLOCK).min(cols) {
+                            out[c * rows + r] = line[c];
+                        }
+                    }
+                }
+            }
+        });
+}
+
+/// `x` with `p` zero cells around every image (`None` when `p` is 0).
+pub(crate) fn pad(x: &Nhwc, p: usize) -> Option<Nhwc> {
+    if p == 0 {
+        return None;
+    }
+    let (hp, wp, c) = (x.h + 2 * p, x.w + 2 * p, x.c);
+    let mut data = take(x.n * hp * wp * c);
+    data.par_chunks_mut(wp * c)
+        .enumerate()
+        .for_each(|(row, dst)| {
+            let (img, y) = (row / hp, row % hp);
+            // Reused buffers hold stale values: the border is written, not assumed.
+            if y < p || y >= x.h + p {
+                dst.fill(0.0);
+                return;
+            }
+            dst[..p * c].fill(0.0);
+            dst[(x.w + p) * c..].fill(0.0);
+            let src = &x.data[(img * x.h + y - p) * x.w * c..][..x.w * c];
+            dst[p * c..(x.w + p) * c].copy_from_slice(src);
+        });
+    Some(Nhwc {
+        data,
+        n: x.n,
+        h: hp,
+        w: wp,
+        c,
+    })
+}

@@ -1,0 +1,265 @@
+//! ResNet's convolutions on the project's own kernels ([`zm_conv`]) when the device is burn's
+//! flex CPU backend on an AVX-512 CPU, forward and (with the `autodiff` feature) backward;
+//! everywhere else burn's own `conv2d`.
+//!
+//! Why: flex computes a convolution's weight gradient as a convolution whose kernel is the
+//! whole output map, which leaves its product 9 rows high (3×3 kernels) and spent a fifth of
+//! an ACT training step in the `gemm` crate's narrowest kernel; its forward and input
+//! gradient reached about half of what the peer's MKL reaches. [`zm_conv`] runs the forward and
+//! the stride-1 input gradient by Winograd F(2×2, 3×3), the other input gradients as one
+//! product and a scatter, and the weight gradient as products over in-place gradient planes.
+//!
+//! The op is a burn backend extension: [`ChannelsLastConv`] is implemented for `Flex` (the
+//! forward) and for `Autodiff<Flex>` (the forward plus a hand-written backward step).
+
+use burn::backend::flex::{FlexTensor, Layout};
+use burn::backend::ops::ModuleOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Bytes, DType, DispatchDevice, Flex, Shape, backend_extension};
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Tensor};
+use zm_conv::{Conv, Geometry, Nhwc, recycle};
+
+/// A bias-free, square-kernel convolution with equal strides and symmetric padding, on the
+/// project's kernels.
+#[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
+pub trait ChannelsLastConv: burn::backend::Backend {
+    /// `conv2d(x, weight)` with the given stride and padding (both axes, all sides).
+    fn zm_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        pad: usize,
+    ) -> FloatTensor<Self>;
+}
+
+impl ChannelsLastConv for Flex {
+    fn zm_conv2d(x: FlexTensor, weight: FlexTensor, stride: usize, pad: usize) -> FlexTensor {
+        forward(&x, &weight, stride, pad).unwrap_or_else(|| {
+            <Flex as ModuleOps<Flex>>::conv2d(x, weight, None, options(stride, pad))
+        })
+    }
+}
+
+/// `conv(x)` for `conv`, on [`ChannelsLastConv`] when the device and the layer allow it
+/// (flex, AVX-512, square kernel, equal strides, symmetric padding, no dilation or groups),
+/// else burn's own forward. The bias, when the layer has one, is added after.
+pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let Some((stride, pad)) = supported(conv).filter(|_| on_flex(&x.device())) else {
+        return conv.forward(x);
+    };
+    let weight = conv.weight.val();
+    let y = Tensor::<4>::from_dispatch(<burn::backend::Dispatch as ChannelsLastConv>::zm_conv2d(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        stride,
+        pad,
+    ));
+    match &conv.bias {
+        Some(bias) => {
+            let c = bias.val().dims()[0];
+            y + bias.val().reshape([1, c, 1, 1])
+        }
+        None => y,
+    }
+}
+
+/// `(stride, pad)` when [`zm_conv`] covers the layer's geometry.
+fn supported(conv: &Conv2d) -> Option<(usize, usize)> {
+    let [_, _, kh, kw] = conv.weight.val().dims();
+    let pad = match conv.padding {
+        PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
+        PaddingConfig2d::Valid => 0,
+        _ => return None,
+    };
+    let plain = kh == kw
+        && conv.stride[0] == conv.stride[1]
+        && conv.dilation == [1, 1]
+        && conv.groups == 1
+        && pad < kh;
+    plain.then_some((conv.stride[0], pad))
+}
+
+/// Whether `device` is flex (with or without autodiff, where this build routes autodiff)
+/// on a CPU that runs [`zm_sgemm`].
+fn on_flex(device: &Device) -> bool {
+    if !zm_sgemm::avx512_available() {
+        return false;
+    }
+    match device.as_dispatch() {
+        DispatchDevice::Flex(_) => true,
+        #[cfg(feature = "autodiff")]
+        DispatchDevice::Autodiff(inner) => {
+            matches!(inner.clone().inner(), DispatchDevice::Flex(_))
+        }
+        #[allow(unreachable_patterns)]
+        _ => false,
+    }
+}
+
+fn options(stride: usize, pad: usize) -> ConvOptions<2> {
+    ConvOptions::new([stride, stride], [pad, pad], [1, 1], 1)
+}
+
+/// `[n, c, h, w]` and the values of a contiguous f32 copy, or `None` for other dtypes.
+fn nchw(t: &FlexTensor) -> Option<([usize; 4], FlexTensor)> {
+    if t.dtype() != DType::F32 {
+        return None;
+    }
+    let dims: [usize; 4] = t.layout().shape().dims();
+    Some((dims, t.to_contiguous()))
+}
+
+fn f32_tensor(values: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
+    FlexTensor::new(
+        Bytes::from_elems(values),
+        Layout::contiguous(Shape::new(shape)),
+        DType::F32,
+    )
+}
+
+/// The forward on [`zm_conv`], or `None` when it does not apply (then burn's conv2d runs).
+fn forward(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize) -> Option<FlexTensor> {
+    let ([n, c_in, h, w], x) = nchw(x)?;
+    let ([c_out, _, k, _], weight) = nchw(weight)?;
+    let geometry = Geometry { k, stride, pad };
+    let rows = Conv::weight_rows(weight.as_slice::<f32>()?, c_out, c_in, k, None);
+    let conv = Conv::new(rows, vec![0.0; c_out], c_in, c_out, geometry);
+    let input = Nhwc::from_nchw(x.as_slice::<f32>()?, n, c_in, h, w);
+    let y = conv.forward(&input, None, false);
+    recycle(input.data);
+    let shape = [n, c_out, y.h, y.w];
+    let values = y.to_nchw();
+    recycle(y.data);
+    Some(f32_tensor(values, shape))
+}
+
+#[cfg(feature = "autodiff")]
+mod backward {
+    use burn::backend::autodiff::Autodiff;
+    use burn::backend::autodiff::checkpoint::base::Checkpointer;
+    use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+    use burn::backend::autodiff::grads::Gradients;
+    use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+
+    use super::*;
+
+    impl<C: CheckpointStrategy> ChannelsLastConv for Autodiff<Flex, C> {
+        fn zm_conv2d(
+            x: FloatTensor<Self>,
+            weight: FloatTensor<Self>,
+            stride: usize,
+            pad: usize,
+        ) -> FloatTensor<Self> {
+            match ConvBackward
+                .prepare::<C>([x.node(), weight.node()])
+                .compute_bound()
+                .stateful()
+            {
+                OpsKind::Tracked(prep) => {
+                    let (x, weight) = (x.into_primitive(), weight.into_primitive());
+                    let y = Flex::zm_conv2d(x.clone(), weight.clone(), stride, pad);
+                    prep.finish((x, weight, stride, pad), y)
+                }
+                OpsKind::UnTracked(prep) => prep.finish(Flex::zm_conv2d(
+                    x.into_primitive(),
+                    weight.into_primitive(),
+                    stride,
+                    pad,
+                )),
+            }
+        }
+    }
+
+    #[derive(Debug)]
+    struct ConvBackward;
+
+    impl Backward<Flex, 2> for ConvBackward {
+        /// The input, the weight, the stride and the padding.
+        type State = (FlexTensor, FlexTensor, usize, usize);
+
+        fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+            let [node_x, node_weight] = ops.parents;
+            let dy = grads.consume::<Flex>(&ops.node);
+            let (x, weight, stride, pad) = ops.state;
+            let (dx, dw) = gradients(
+                &x,
+                &weight,
+                &dy,
+                (stride, pad),
+                (node_x.is_some(), node_weight.is_some()),
+            )
+            .unwrap_or_else(|| {
+                let options = options(stride, pad);
+                let dx = node_x.is_some().then(|| {
+                    <Flex as ModuleOps<Flex>>::conv2d_x_backward(
+                        x.clone(),
+                        weight.clone(),
+                        dy.clone(),
+                        options.clone(),
+                    )
+                });
+                let dw = node_weight.is_some().then(|| {
+                    <Flex as ModuleOps<Flex>>::conv2d_weight_backward(
+                        x.clone(),
+                        weight.clone(),
+                        dy.clone(),
+                        options,
+                    )
+                });
+                (dx, dw)
+            });
+            if let (Some(node), Some(dx)) = (node_x, dx) {
+                grads.register::<Flex>(node.id, dx);
+            }
+            if let (Some(node), Some(dw)) = (node_weight, dw) {
+                grads.register::<Flex>(node.id, dw);
+            }
+        }
+    }
+
+    type Grads = (Option<FlexTensor>, Option<FlexTensor>);
+
+    /// `(dx, dW)`, each only where wanted, on [`zm_conv::backward`]; `None` when it does not
+    /// apply.
+    fn gradients(
+        x: &FlexTensor,
+        weight: &FlexTensor,
+        dy: &FlexTensor,
+        (stride, pad): (usize, usize),
+        (want_dx, want_dw): (bool, bool),
+    ) -> Option<Grads> {
+        let ([n, c_in, h, w], x) = nchw(x)?;
+        let ([c_out, _, k, _], weight) = nchw(weight)?;
+        let ([_, _, ho, wo], dy) = nchw(dy)?;
+        let geometry = Geometry { k, stride, pad };
+        let dy_nchw = dy.as_slice::<f32>()?;
+        let dx = if want_dx {
+            let dy = Nhwc::from_nchw(dy_nchw, n, c_out, ho, wo);
+            let dx = zm_conv::backward::input_grad(
+                weight.as_slice::<f32>()?,
+                c_in,
+                geometry,
+                &dy,
+                (h, w),
+            )?;
+            recycle(dy.data);
+            let values = dx.to_nchw();
+            recycle(dx.data);
+            Some(f32_tensor(values, [n, c_in, h, w]))
+        } else {
+            None
+        };
+        let dw = if want_dw {
+            let x = Nhwc::from_nchw(x.as_slice::<f32>()?, n, c_in, h, w);
+            let dw = zm_conv::backward::weight_grad(&x, dy_nchw, c_out, geometry)?;
+            recycle(x.data);
+            Some(f32_tensor(dw, [c_out, c_in, k, k]))
+        } else {
+            None
+        };
+        Some((dx, dw))
+    }
+}
