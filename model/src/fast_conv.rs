@@ -47,7 +47,7 @@ impl ChannelsLastConv for Flex {
 /// (flex, AVX-512, square kernel, equal strides, symmetric padding, no dilation or groups),
 /// else burn's own forward. The bias, when the layer has one, is added after.
 pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    let Some((stride, pad)) = supported(conv).filter(|_| on_flex(&x.device())) else {
+    let Some((stride, pad)) = supported(conv).filter(|_| uses_project_kernels(&x.device())) else {
         return conv.forward(x);
     };
     let weight = conv.weight.val();
@@ -82,9 +82,9 @@ fn supported(conv: &Conv2d) -> Option<(usize, usize)> {
     plain.then_some((conv.stride[0], pad))
 }
 
-/// Whether `device` is flex (with or without autodiff, where this build routes autodiff)
-/// on a CPU that runs [`zm_sgemm`].
-fn on_flex(device: &Device) -> bool {
+/// Whether [`conv2d`] runs on the project's kernels on `device`: flex (with autodiff too, when
+/// this build has the `autodiff` feature) on a CPU with AVX-512.
+pub fn uses_project_kernels(device: &Device) -> bool {
     if !zm_sgemm::avx512_available() {
         return false;
     }

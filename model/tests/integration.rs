@@ -10,3 +10,4 @@ mod dp_import;
 mod dp_parity;
 mod dp_policy;
 mod dp_scheduler;
+mod fast_conv;
