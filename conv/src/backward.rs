@@ -50,16 +50,15 @@ fn input_grad_by_flipped_conv(weight: &[f32], c_in: usize, geometry: Geometry, d
     // The flipped convolution reads `dy`'s channels and writes `x`'s: its weight row
     // `(ky·k + kx)·c_out + co`, column `ci`, is W[co, ci, k−1−ky, k−1−kx].
     let mut rows = vec![0.0; weight.len()];
-    for co in 0..c_out {
-        for ci in 0..c_in {
-            for ky in 0..k {
-                for kx in 0..k {
-                    let src = ((co * c_in + ci) * k + (k - 1 - ky)) * k + (k - 1 - kx);
-                    rows[((ky * k + kx) * c_out + co) * c_in + ci] = weight[src];
-                }
+    rows.par_chunks_mut(c_in)
+        .enumerate()
+        .for_each(|(row, dst)| {
+            let (cell, co) = (row / c_out, row % c_out);
+            let flipped_cell = k * k - 1 - cell;
+            for (ci, d) in dst.iter_mut().enumerate() {
+                *d = weight[(co * c_in + ci) * k * k + flipped_cell];
             }
-        }
-    }
+        });
     let flipped = Geometry {
         k,
         stride: 1,
@@ -350,13 +349,21 @@ mod tests {
 
     #[test]
     fn nchw_round_trips_through_channels_last() {
-        let (n, c, h, w) = (3, 5, 4, 7);
-        let nchw = values(n * c * h * w, 4);
-        let x = Nhwc::from_nchw(&nchw, n, c, h, w);
-        assert_eq!(
-            x.data[((h + 2) * w + 3) * c + 1],
-            nchw[((c + 1) * h + 2) * w + 3]
-        );
-        assert_eq!(x.to_nchw(), nchw);
+        // Whole 8×8 tiles with ragged edges, and shapes smaller than a tile.
+        for (n, c, h, w) in [(3, 5, 4, 7), (2, 19, 5, 7), (1, 16, 4, 4)] {
+            let nchw = values(n * c * h * w, 4);
+            let x = Nhwc::from_nchw(&nchw, n, c, h, w);
+            for (img, ch, y, xx) in [
+                (n - 1, 1, 2, 3),
+                (0, c - 1, h - 1, w - 1),
+                (n - 1, c / 2, 0, 1),
+            ] {
+                assert_eq!(
+                    x.data[((img * h + y) * w + xx) * c + ch],
+                    nchw[((img * c + ch) * h + y) * w + xx]
+                );
+            }
+            assert_eq!(x.to_nchw(), nchw);
+        }
     }
 }

@@ -104,19 +104,16 @@ impl Conv {
         scale: Option<&[f32]>,
     ) -> Vec<f32> {
         assert_eq!(w.len(), c_out * c_in * k * k, "weight shape");
+        // Row `(ky·k + kx)·c_in + ci` holds every output channel; rows are filled in parallel.
         let mut rows = vec![0.0; w.len()];
-        for co in 0..c_out {
-            let s = scale.map_or(1.0, |s| s[co]);
-            for ci in 0..c_in {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let src = ((co * c_in + ci) * k + ky) * k + kx;
-                        let row = (ky * k + kx) * c_in + ci;
-                        rows[row * c_out + co] = w[src] * s;
-                    }
+        rows.par_chunks_mut(c_out)
+            .enumerate()
+            .for_each(|(row, dst)| {
+                let (cell, ci) = (row / c_in, row % c_in);
+                for (co, d) in dst.iter_mut().enumerate() {
+                    *d = w[(co * c_in + ci) * k * k + cell] * scale.map_or(1.0, |s| s[co]);
                 }
-            }
-        }
+            });
         rows
     }
 

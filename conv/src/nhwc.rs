@@ -44,9 +44,10 @@ impl Nhwc {
 }
 
 /// Transpose every image of `src` (`rows × cols` each, row-major) into `dst` (`cols × rows`),
-/// one image per task, in square blocks so that both sides stream whole cache lines.
+/// one image per task, in 8×8 tiles held in registers so that both sides move whole rows of
+/// the tile (a plain strided copy was a tenth of the ResNet forward).
 fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
-    const BLOCK: usize = 16;
+    const T: usize = 8;
     let per_image = rows * cols;
     if per_image == 0 {
         return;
@@ -54,14 +55,24 @@ fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
     dst.par_chunks_mut(per_image)
         .zip(src.par_chunks(per_image))
         .for_each(|(out, image)| {
-            for r0 in (0..rows).step_by(BLOCK) {
-                for c0 in (0..cols).step_by(BLOCK) {
-                    for r in r0..(r0 + BLOCK).min(rows) {
-                        let line = &image[r * cols..(r + 1) * cols];
-                        for c in c0..(c0 + BLOCK).min(cols) {
-                            out[c * rows + r] = line[c];
-                        }
+            let (full_rows, full_cols) = (rows / T * T, cols / T * T);
+            for r0 in (0..full_rows).step_by(T) {
+                for c0 in (0..full_cols).step_by(T) {
+                    let mut tile = [[0.0f32; T]; T];
+                    for (i, line) in tile.iter_mut().enumerate() {
+                        line.copy_from_slice(&image[(r0 + i) * cols + c0..][..T]);
                     }
+                    for j in 0..T {
+                        let column: [f32; T] = std::array::from_fn(|i| tile[i][j]);
+                        out[(c0 + j) * rows + r0..][..T].copy_from_slice(&column);
+                    }
+                }
+            }
+            // The ragged right and bottom edges, one value at a time.
+            for r in 0..rows {
+                let from = if r < full_rows { full_cols } else { 0 };
+                for c in from..cols {
+                    out[c * rows + r] = image[r * cols + c];
                 }
             }
         });

@@ -43,21 +43,35 @@ impl WinogradConv {
             [0.5, -0.5, 0.5],
             [0.0, 0.0, 1.0],
         ];
-        let mut transformed = vec![0.0f32; XI * c_in * c_out];
-        for ci in 0..c_in {
-            for co in 0..c_out {
-                let g = |ky: usize, kx: usize| weight[((ky * 3 + kx) * c_in + ci) * c_out + co];
-                for (i, gi) in G.iter().enumerate() {
-                    for (j, gj) in G.iter().enumerate() {
-                        let mut u = 0.0;
-                        for (ky, a) in gi.iter().enumerate() {
-                            for (kx, b) in gj.iter().enumerate() {
-                                u += a * g(ky, kx) * b;
-                            }
+        // Per input channel (in parallel), the 16 transformed rows over every output channel:
+        // the 9 kernel cells of one `ci` are contiguous rows of `c_out`, so the loop over `co`
+        // streams.
+        let per_channel: Vec<Vec<f32>> = (0..c_in)
+            .into_par_iter()
+            .map(|ci| {
+                let cell =
+                    |ky: usize, kx: usize| &weight[((ky * 3 + kx) * c_in + ci) * c_out..][..c_out];
+                let g = [0, 1, 2].map(|ky| [0, 1, 2].map(|kx| cell(ky, kx)));
+                let mut u = vec![0.0f32; XI * c_out];
+                for co in 0..c_out {
+                    // t = G·g (4×3), then u = t·Gᵀ (4×4).
+                    let t = G.map(|gi| {
+                        [0, 1, 2].map(|kx| (0..3).map(|ky| gi[ky] * g[ky][kx][co]).sum::<f32>())
+                    });
+                    for (i, ti) in t.iter().enumerate() {
+                        for (j, gj) in G.iter().enumerate() {
+                            u[(i * 4 + j) * c_out + co] =
+                                ti[0] * gj[0] + ti[1] * gj[1] + ti[2] * gj[2];
                         }
-                        transformed[((i * 4 + j) * c_in + ci) * c_out + co] = u;
                     }
                 }
+                u
+            })
+            .collect();
+        let mut transformed = vec![0.0f32; XI * c_in * c_out];
+        for (ci, u) in per_channel.iter().enumerate() {
+            for (xi, row) in u.chunks_exact(c_out).enumerate() {
+                transformed[(xi * c_in + ci) * c_out..][..c_out].copy_from_slice(row);
             }
         }
         let filters = transformed

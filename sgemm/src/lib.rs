@@ -53,7 +53,7 @@ impl PackedRhs {
     /// Pack `b`, or `None` when this CPU has no AVX-512 (use the `gemm` crate instead).
     pub fn new(b: &[f32], k: usize, n: usize) -> Option<Self> {
         assert_eq!(b.len(), k * n, "rhs is not k × n");
-        Self::from_fn(k, n, |p, j| b[p * n + j])
+        Self::from_rows(k, n, |p, row| row.copy_from_slice(&b[p * n..(p + 1) * n]))
     }
 
     /// Pack the `k × n` matrix whose element `(p, j)` is `value(p, j)` (a transposed or

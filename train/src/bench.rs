@@ -56,6 +56,12 @@ pub struct BenchResult {
     pub median_ms: f64,
     pub min_ms: f64,
     pub max_ms: f64,
+    /// Median of the forward pass and loss.
+    pub forward_ms: f64,
+    /// Median of the backward pass.
+    pub backward_ms: f64,
+    /// Median of gradient clipping and the AdamW update.
+    pub update_ms: f64,
     pub peak_rss_mb: Option<f64>,
     pub rayon_threads: usize,
     pub device: String,
@@ -108,21 +114,35 @@ pub fn bench_step(
     let params = net.as_ref().map_or(0, |n| n.num_params());
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut times = Vec::with_capacity(steps);
+    let mut phases = [(); 3].map(|_| Vec::with_capacity(steps));
+    let sync = || base.sync().map_err(|e| format!("device sync: {e:?}"));
+    let ms = |since: Instant| since.elapsed().as_secs_f64() * 1e3;
     for i in 0..=steps {
         let began = Instant::now();
         let current = net.take().ok_or("internal: no network")?;
         let loss = current.loss(&batch_data, &mut rng).total;
+        sync()?;
+        let forward_done = Instant::now();
         let mut grads = GradientsParams::from_grads(loss.backward(), &current);
+        sync()?;
+        let backward_done = Instant::now();
         clip_global_norm(&current, &mut grads, optim.grad_clip_norm);
         let updated = optimizer.step(learning_rates(&optim, 1.0), current, grads);
         // Make sure the step's work is done before the clock stops.
-        base.sync().map_err(|e| format!("device sync: {e:?}"))?;
+        sync()?;
         net = Some(updated);
         if i > 0 {
-            times.push(began.elapsed().as_secs_f64() * 1e3);
+            times.push(ms(began));
+            phases[0].push((forward_done - began).as_secs_f64() * 1e3);
+            phases[1].push((backward_done - forward_done).as_secs_f64() * 1e3);
+            phases[2].push(ms(backward_done));
         }
     }
     times.sort_by(f64::total_cmp);
+    let [forward_ms, backward_ms, update_ms] = phases.map(|mut p| {
+        p.sort_by(f64::total_cmp);
+        p.get(p.len() / 2).copied().unwrap_or(f64::NAN)
+    });
     Ok(BenchResult {
         arch,
         preset,
@@ -133,6 +153,9 @@ pub fn bench_step(
         median_ms: times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
         min_ms: times.first().copied().unwrap_or(f64::NAN),
         max_ms: times.last().copied().unwrap_or(f64::NAN),
+        forward_ms,
+        backward_ms,
+        update_ms,
         peak_rss_mb: peak_rss_mb(),
         rayon_threads: rayon::current_num_threads(),
         device: format!("{base:?}"),
