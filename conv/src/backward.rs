@@ -78,10 +78,11 @@ fn input_grad_by_scatter(
     let (c_out, ho, wo) = (dy.c, dy.h, dy.w);
     let patch = k * k * c_in;
     // Column `(ky·k + kx)·c_in + ci` of row `co` is W[co, ci, ky, kx]: a patch row's order.
-    let rhs = PackedRhs::from_fn(c_out, patch, |co, j| {
-        let (cell, ci) = (j / c_in, j % c_in);
-        weight[((co * c_in + ci) * k + cell / k) * k + cell % k]
-    })?;
+    let rows: Vec<f32> = weight
+        .chunks_exact(c_in * k * k)
+        .flat_map(|w_co| crate::nhwc::transposed(w_co, c_in, k * k))
+        .collect();
+    let rhs = PackedRhs::new(&rows, c_out, patch)?;
     let zeros = vec![0.0; patch];
     let mut dx = Nhwc::zeros(dy.n, h, w, c_in);
     let pixels = ho * wo;

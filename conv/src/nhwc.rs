@@ -43,6 +43,14 @@ impl Nhwc {
     }
 }
 
+/// `src` (`rows × cols`, row-major) transposed into a new `cols × rows` matrix.
+pub(crate) fn transposed(src: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    assert_eq!(src.len(), rows * cols, "not rows × cols values");
+    let mut out = vec![0.0; src.len()];
+    transpose_images(src, &mut out, rows, cols);
+    out
+}
+
 /// Transpose every image of `src` (`rows × cols` each, row-major) into `dst` (`cols × rows`),
 /// one image per task, in 8×8 tiles held in registers so that both sides move whole rows of
 /// the tile (a plain strided copy was a tenth of the ResNet forward).

@@ -105,14 +105,24 @@ fn options(stride: usize, pad: usize) -> ConvOptions<2> {
 
 /// `[n, c, h, w]` and the values of a contiguous f32 copy, or `None` for other dtypes.
 fn nchw(t: &FlexTensor) -> Option<([usize; 4], FlexTensor)> {
+    contiguous_f32(t)
+}
+
+/// The dims and a contiguous f32 copy (a view when already contiguous), or `None` for other
+/// dtypes or ranks.
+pub(crate) fn contiguous_f32<const D: usize>(t: &FlexTensor) -> Option<([usize; D], FlexTensor)> {
     if t.dtype() != DType::F32 {
         return None;
     }
-    let dims: [usize; 4] = t.layout().shape().dims();
+    let shape = t.layout().shape();
+    if shape.num_dims() != D {
+        return None;
+    }
+    let dims: [usize; D] = shape.dims();
     Some((dims, t.to_contiguous()))
 }
 
-fn f32_tensor(values: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
+pub(crate) fn f32_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
     FlexTensor::new(
         Bytes::from_elems(values),
         Layout::contiguous(Shape::new(shape)),
