@@ -3,6 +3,7 @@
 //! atomic checkpoints in the model crate's format, metrics and a loss plot. With no dataset it
 //! trains on an embedded synthetic default.
 
+pub mod allocator;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
@@ -10,6 +11,7 @@ pub mod data;
 pub mod default_data;
 pub mod device;
 pub mod fsutil;
+pub mod fused_adamw;
 pub mod metrics;
 pub mod optim;
 pub mod plot;

@@ -94,6 +94,7 @@ impl From<ArchArg> for Arch {
 }
 
 fn main() {
+    zm_train::allocator::keep_freed_memory();
     let cli = Cli::parse();
     if let Err(e) = dispatch(&cli) {
         eprintln!("error: {e:#}");

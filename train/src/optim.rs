@@ -4,19 +4,20 @@
 
 use burn::lr_scheduler::module_lr_scheduler::{ModuleLearningRate, ModuleLrScheduler};
 use burn::module::{Module, ModuleVisitor, Param, ParamGroup};
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
 
 use crate::config::{OptimConfig, Schedule};
+use crate::fused_adamw::FusedAdamW;
 
 /// The AdamW of `cfg` (no built-in clipping: see [`clip_global_norm`]).
 pub fn adamw(cfg: &OptimConfig) -> ModuleOptimizer {
-    AdamWConfig::new()
-        .with_beta_1(cfg.beta1 as f32)
-        .with_beta_2(cfg.beta2 as f32)
-        .with_epsilon(cfg.eps as f32)
-        .with_weight_decay(cfg.weight_decay as f32)
-        .init()
+    ModuleOptimizer::from(FusedAdamW::new(
+        cfg.beta1 as f32,
+        cfg.beta2 as f32,
+        cfg.eps as f32,
+        cfg.weight_decay as f32,
+    ))
 }
 
 /// The factor the schedule applies to the base rates at optimizer step `step` (0-based) of

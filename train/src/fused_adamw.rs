@@ -1,0 +1,230 @@
+//! AdamW with one fused pass per parameter on burn's flex backend: parameter, gradient and both
+//! moments are read once and written once, in place where the buffers are not shared.
+//!
+//! Why: burn's `AdamW` composes a dozen whole-tensor operations per parameter, each reading and
+//! writing its operands in full. On Diffusion Policy's 263 M parameters that was 2.3 s of a
+//! 6.8 s training step on the 2-core box, against about 0.35 s that the memory traffic of one
+//! pass needs.
+//!
+//! The arithmetic is burn's, in the same f32 order, and the state is burn's [`AdamWState`], so
+//! checkpoints written by either load in the other. Off flex it is burn's `AdamW` itself.
+
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Flex, backend_extension};
+use burn::optim::{AdamW, AdamWConfig, AdamWState, AdaptiveMomentumState, LearningRate, Optimizer};
+use burn::tensor::{Device, Tensor};
+use rayon::prelude::*;
+
+/// Scalars of one AdamW step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepScalars {
+    pub beta_1: f32,
+    pub beta_2: f32,
+    pub epsilon: f32,
+    /// `1 − β₁ᵗ` and `1 − β₂ᵗ` at the step's time `t`.
+    pub corrections: [f32; 2],
+    /// The learning rate and the decay factor `1 − lr·λ` (`None` without weight decay).
+    pub lr: f32,
+    pub decay: Option<f32>,
+}
+
+/// One fused AdamW step on flex tensors.
+#[backend_extension(Flex)]
+pub trait FusedAdamWStep: burn::backend::Backend {
+    /// `(param, moment_1, moment_2)` after one step from `grad`.
+    fn zm_adamw_step(
+        param: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        moment_1: FloatTensor<Self>,
+        moment_2: FloatTensor<Self>,
+        scalars: StepScalars,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+}
+
+impl FusedAdamWStep for Flex {
+    fn zm_adamw_step(
+        param: FlexTensor,
+        grad: FlexTensor,
+        moment_1: FlexTensor,
+        moment_2: FlexTensor,
+        s: StepScalars,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let mut param = param.to_contiguous();
+        let grad = grad.to_contiguous();
+        let mut m = moment_1.to_contiguous();
+        let mut v = moment_2.to_contiguous();
+        let g: &[f32] = grad.as_slice().expect("contiguous f32");
+        let (p_out, m_out, v_out) = (
+            param.storage_mut::<f32>(),
+            m.storage_mut::<f32>(),
+            v.storage_mut::<f32>(),
+        );
+        const CHUNK: usize = 1 << 14;
+        p_out
+            .par_chunks_mut(CHUNK)
+            .zip(m_out.par_chunks_mut(CHUNK))
+            .zip(v_out.par_chunks_mut(CHUNK))
+            .zip(g.par_chunks(CHUNK))
+            .for_each(|(((p, m), v), g)| {
+                for i in 0..p.len() {
+                    m[i] = m[i] * s.beta_1 + g[i] * (1.0 - s.beta_1);
+                    v[i] = v[i] * s.beta_2 + g[i] * g[i] * (1.0 - s.beta_2);
+                    let m_hat = m[i] / s.corrections[0];
+                    let v_hat = v[i] / s.corrections[1];
+                    let delta = m_hat / (v_hat.sqrt() + s.epsilon);
+                    let decayed = s.decay.map_or(p[i], |d| p[i] * d);
+                    p[i] = decayed - delta * s.lr;
+                }
+            });
+        (param, m, v)
+    }
+}
+
+/// burn's AdamW with the fused step on flex (f32, no AMSGrad), burn's own step elsewhere.
+#[derive(Clone)]
+pub struct FusedAdamW {
+    fallback: AdamW,
+    beta_1: f32,
+    beta_2: f32,
+    epsilon: f32,
+    weight_decay: f32,
+}
+
+impl FusedAdamW {
+    pub fn new(beta_1: f32, beta_2: f32, epsilon: f32, weight_decay: f32) -> Self {
+        let fallback = AdamWConfig::new()
+            .with_beta_1(beta_1)
+            .with_beta_2(beta_2)
+            .with_epsilon(epsilon)
+            .with_weight_decay(weight_decay)
+            .build();
+        Self {
+            fallback,
+            beta_1,
+            beta_2,
+            epsilon,
+            weight_decay,
+        }
+    }
+}
+
+fn on_flex<const D: usize>(t: &Tensor<D>) -> bool {
+    matches!(
+        t.device().as_dispatch(),
+        burn::backend::DispatchDevice::Flex(_)
+    )
+}
+
+impl Optimizer for FusedAdamW {
+    type State<const D: usize> = AdamWState<D>;
+
+    fn step<const D: usize>(
+        &self,
+        lr: LearningRate,
+        tensor: Tensor<D>,
+        grad: Tensor<D>,
+        state: Option<Self::State<D>>,
+    ) -> (Tensor<D>, Option<Self::State<D>>) {
+        let fusable = on_flex(&tensor)
+            && tensor.dtype() == burn::tensor::DType::F32
+            && state
+                .as_ref()
+                .is_none_or(|s| s.momentum.max_moment_2.is_none());
+        if !fusable {
+            return self.fallback.step(lr, tensor, grad, state);
+        }
+        // No state yet is zero moments at time 0: `0·β + x` is exactly burn's `x`.
+        let (time, m, v) = match state {
+            Some(s) => (s.momentum.time, s.momentum.moment_1, s.momentum.moment_2),
+            None => (0, tensor.zeros_like(), tensor.zeros_like()),
+        };
+        let time = time + 1;
+        let decay_rate = lr * f64::from(self.weight_decay);
+        let scalars = StepScalars {
+            beta_1: self.beta_1,
+            beta_2: self.beta_2,
+            epsilon: self.epsilon,
+            corrections: [
+                1.0 - self.beta_1.powi(time as i32),
+                1.0 - self.beta_2.powi(time as i32),
+            ],
+            lr: lr as f32,
+            decay: (decay_rate != 0.0).then_some((1.0 - decay_rate) as f32),
+        };
+        let (p, m, v) = <burn::backend::Dispatch as FusedAdamWStep>::zm_adamw_step(
+            tensor.into_dispatch(),
+            grad.into_dispatch(),
+            m.into_dispatch(),
+            v.into_dispatch(),
+            scalars,
+        );
+        let momentum = AdaptiveMomentumState {
+            time,
+            moment_1: Tensor::from_dispatch(m),
+            moment_2: Tensor::from_dispatch(v),
+            max_moment_2: None,
+        };
+        (Tensor::from_dispatch(p), Some(AdamWState { momentum }))
+    }
+
+    fn to_device<const D: usize>(state: Self::State<D>, device: &Device) -> Self::State<D> {
+        <AdamW as Optimizer>::to_device(state, device)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::module::Module;
+    use burn::nn::{Linear, LinearConfig};
+    use burn::optim::{GradientsParams, ModuleOptimizer};
+    use burn::tensor::{Device, Distribution, Tensor};
+
+    use super::*;
+
+    fn run(mut optimizer: ModuleOptimizer, lr: f64, device: &Device) -> Vec<f32> {
+        device.seed(3);
+        let mut layer: Linear = LinearConfig::new(7, 5).init(device);
+        let x = Tensor::<2>::random([4, 7], Distribution::Normal(0.0, 1.0), device);
+        for _ in 0..4 {
+            let loss = layer.forward(x.clone()).powi_scalar(2).sum();
+            let grads = GradientsParams::from_grads(loss.backward(), &layer);
+            layer = optimizer.step(lr, layer, grads);
+        }
+        let mut values = layer.weight.val().into_data().to_vec::<f32>().unwrap();
+        values.extend(
+            layer
+                .bias
+                .unwrap()
+                .val()
+                .into_data()
+                .to_vec::<f32>()
+                .unwrap(),
+        );
+        values
+    }
+
+    /// Four steps from the same start: the fused step is burn's AdamW, to the last bit, with
+    /// and without weight decay.
+    #[test]
+    fn matches_burns_adamw() {
+        let device = Device::flex().autodiff();
+        for weight_decay in [0.0, 0.1] {
+            let fused = ModuleOptimizer::from(FusedAdamW::new(0.9, 0.999, 1e-8, weight_decay));
+            let burn = AdamWConfig::new()
+                .with_beta_1(0.9)
+                .with_beta_2(0.999)
+                .with_epsilon(1e-8)
+                .with_weight_decay(weight_decay)
+                .init();
+            let (got, want) = (run(fused, 1e-2, &device), run(burn, 1e-2, &device));
+            assert_eq!(got, want, "weight decay {weight_decay}");
+            let start = {
+                device.seed(3);
+                let layer: Linear = LinearConfig::new(7, 5).init(&device);
+                layer.weight.val().into_data().to_vec::<f32>().unwrap()
+            };
+            assert_ne!(got[..start.len()], start[..], "the parameters moved");
+        }
+    }
+}
