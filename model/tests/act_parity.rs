@@ -212,7 +212,7 @@ fn act_full_matches_lerobot() {
 
 /// A real `save_pretrained` export of the peer (random init, not the formula):
 /// `python /work/shared/ref/torch_ref.py act [--small] --export DIR --no-time`, then
-/// `ZM_LEROBOT_ACT_EXPORT=DIR cargo test -p zm-model --test act_parity -- --ignored --nocapture`.
+/// `ZM_LEROBOT_ACT_EXPORT=DIR cargo test -p zm-model --test integration act_parity -- --ignored --nocapture`.
 #[test]
 #[ignore = "needs a torch_ref.py export; set ZM_LEROBOT_ACT_EXPORT"]
 fn act_export_from_torch_ref_matches() {

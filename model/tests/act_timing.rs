@@ -1,7 +1,7 @@
 //! A quick batch-1 inference timing of full-size ACT on the CPU (flex), not a benchmark:
 //!
 //! `RAYON_NUM_THREADS=2 CARGO_TARGET_DIR=/work/target-model cargo test --release -p zm-model \
-//!  --test act_timing -- --ignored --nocapture`
+//!  --test integration act_timing -- --ignored --nocapture`
 
 use std::time::Instant;
 

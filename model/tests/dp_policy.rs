@@ -243,7 +243,7 @@ fn ema_follows_the_decay_schedule() {
 
 /// Batch-1 inference at the ZeroMimic size (separate ResNet per camera, 256×456 images, U-Net
 /// 512/1024/2048, 16 DDIM steps). Timing only; run in release:
-/// `cargo test -p zm-model --release --test dp_policy -- --ignored --nocapture full_size`.
+/// `cargo test -p zm-model --release --test integration dp_policy -- --ignored --nocapture full_size`.
 #[test]
 #[ignore = "timing of the 263 M-parameter network; run in release"]
 fn full_size_ddim_timing() {

@@ -9,7 +9,9 @@ use burn::tensor::{Device, Distribution, Tensor};
 use zm_model::fast_conv;
 
 /// `(c_in, c_out, k, stride, pad, h, w, bias)`.
-const CASES: [(usize, usize, usize, usize, usize, usize, usize, bool); 6] = [
+type Case = (usize, usize, usize, usize, usize, usize, usize, bool);
+
+const CASES: [Case; 6] = [
     (3, 8, 7, 2, 3, 19, 23, false),
     (6, 8, 3, 1, 1, 9, 11, false),
     (6, 10, 3, 2, 1, 9, 12, false),
@@ -18,7 +20,7 @@ const CASES: [(usize, usize, usize, usize, usize, usize, usize, bool); 6] = [
     (4, 6, 3, 1, 0, 7, 8, false),
 ];
 
-fn layer(case: (usize, usize, usize, usize, usize, usize, usize, bool), device: &Device) -> Conv2d {
+fn layer(case: Case, device: &Device) -> Conv2d {
     let (c_in, c_out, k, stride, pad, _, _, bias) = case;
     Conv2dConfig::new([c_in, c_out], [k, k])
         .with_stride([stride, stride])

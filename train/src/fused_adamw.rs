@@ -175,7 +175,6 @@ impl Optimizer for FusedAdamW {
 
 #[cfg(test)]
 mod tests {
-    use burn::module::Module;
     use burn::nn::{Linear, LinearConfig};
     use burn::optim::{GradientsParams, ModuleOptimizer};
     use burn::tensor::{Device, Distribution, Tensor};
@@ -191,14 +190,19 @@ mod tests {
             let grads = GradientsParams::from_grads(loss.backward(), &layer);
             layer = optimizer.step(lr, layer, grads);
         }
-        let mut values = layer.weight.val().into_data().to_vec::<f32>().unwrap();
+        let mut values = layer
+            .weight
+            .val()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
         values.extend(
             layer
                 .bias
                 .unwrap()
                 .val()
                 .into_data()
-                .to_vec::<f32>()
+                .try_into_vec::<f32>()
                 .unwrap(),
         );
         values
@@ -222,7 +226,12 @@ mod tests {
             let start = {
                 device.seed(3);
                 let layer: Linear = LinearConfig::new(7, 5).init(&device);
-                layer.weight.val().into_data().to_vec::<f32>().unwrap()
+                layer
+                    .weight
+                    .val()
+                    .into_data()
+                    .try_into_vec::<f32>()
+                    .unwrap()
             };
             assert_ne!(got[..start.len()], start[..], "the parameters moved");
         }
