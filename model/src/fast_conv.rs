@@ -26,44 +26,75 @@ use zm_conv::{Conv, Geometry, Nhwc, recycle};
 /// project's kernels.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
 pub trait ChannelsLastConv: burn::backend::Backend {
-    /// `conv2d(x, weight)` with the given stride and padding (both axes, all sides).
+    /// `conv2d(x, weight) + bias` with the given stride and padding (both axes, all sides).
     fn zm_conv2d(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
         stride: usize,
         pad: usize,
     ) -> FloatTensor<Self>;
 }
 
 impl ChannelsLastConv for Flex {
-    fn zm_conv2d(x: FlexTensor, weight: FlexTensor, stride: usize, pad: usize) -> FlexTensor {
-        forward(&x, &weight, stride, pad).unwrap_or_else(|| {
-            <Flex as ModuleOps<Flex>>::conv2d(x, weight, None, options(stride, pad))
+    fn zm_conv2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        stride: usize,
+        pad: usize,
+    ) -> FlexTensor {
+        forward(&x, &weight, &bias, stride, pad).unwrap_or_else(|| {
+            <Flex as ModuleOps<Flex>>::conv2d(x, weight, Some(bias), options(stride, pad))
         })
     }
 }
 
 /// `conv(x)` for `conv`, on [`ChannelsLastConv`] when the device and the layer allow it
 /// (flex, AVX-512, square kernel, equal strides, symmetric padding, no dilation or groups),
-/// else burn's own forward. The bias, when the layer has one, is added after.
+/// else burn's own forward.
 pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let Some((stride, pad)) = supported(conv).filter(|_| uses_project_kernels(&x.device())) else {
         return conv.forward(x);
     };
     let weight = conv.weight.val();
-    let y = Tensor::<4>::from_dispatch(<burn::backend::Dispatch as ChannelsLastConv>::zm_conv2d(
+    let bias = match &conv.bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([weight.dims()[0]], &x.device()),
+    };
+    project_conv(x, weight, bias, stride, pad)
+}
+
+/// `conv(x)·scale + shift` per output channel (a frozen batch norm after the convolution), with
+/// the affine folded into the weight and bias when the project's kernels run: exact up to
+/// rounding, and two whole-activation passes (and their backward) fewer per layer.
+pub fn conv2d_affine(conv: &Conv2d, x: Tensor<4>, scale: Tensor<1>, shift: Tensor<1>) -> Tensor<4> {
+    let [c] = scale.dims();
+    let Some((stride, pad)) = supported(conv).filter(|_| uses_project_kernels(&x.device())) else {
+        return conv.forward(x) * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1]);
+    };
+    let weight = conv.weight.val() * scale.clone().reshape([c, 1, 1, 1]);
+    let bias = match &conv.bias {
+        Some(b) => b.val() * scale + shift,
+        None => shift,
+    };
+    project_conv(x, weight, bias, stride, pad)
+}
+
+fn project_conv(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Tensor<1>,
+    stride: usize,
+    pad: usize,
+) -> Tensor<4> {
+    Tensor::<4>::from_dispatch(<burn::backend::Dispatch as ChannelsLastConv>::zm_conv2d(
         x.into_dispatch(),
         weight.into_dispatch(),
+        bias.into_dispatch(),
         stride,
         pad,
-    ));
-    match &conv.bias {
-        Some(bias) => {
-            let c = bias.val().dims()[0];
-            y + bias.val().reshape([1, c, 1, 1])
-        }
-        None => y,
-    }
+    ))
 }
 
 /// `(stride, pad)` when [`zm_conv`] covers the layer's geometry.
@@ -131,12 +162,26 @@ pub(crate) fn f32_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) ->
 }
 
 /// The forward on [`zm_conv`], or `None` when it does not apply (then burn's conv2d runs).
-fn forward(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize) -> Option<FlexTensor> {
+fn forward(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    bias: &FlexTensor,
+    stride: usize,
+    pad: usize,
+) -> Option<FlexTensor> {
     let ([n, c_in, h, w], x) = nchw(x)?;
     let ([c_out, _, k, _], weight) = nchw(weight)?;
+    let ([c_bias], bias) = contiguous_f32::<1>(bias)?;
+    (c_bias == c_out).then_some(())?;
     let geometry = Geometry { k, stride, pad };
     let rows = Conv::weight_rows(weight.as_slice::<f32>()?, c_out, c_in, k, None);
-    let conv = Conv::new(rows, vec![0.0; c_out], c_in, c_out, geometry);
+    let conv = Conv::new(
+        rows,
+        bias.as_slice::<f32>()?.to_vec(),
+        c_in,
+        c_out,
+        geometry,
+    );
     let input = Nhwc::from_nchw(x.as_slice::<f32>()?, n, c_in, h, w);
     let y = conv.forward(&input, None, false);
     recycle(input.data);
@@ -160,22 +205,30 @@ mod backward {
         fn zm_conv2d(
             x: FloatTensor<Self>,
             weight: FloatTensor<Self>,
+            bias: FloatTensor<Self>,
             stride: usize,
             pad: usize,
         ) -> FloatTensor<Self> {
             match ConvBackward
-                .prepare::<C>([x.node(), weight.node()])
+                .prepare::<C>([x.node(), weight.node(), bias.node()])
                 .compute_bound()
                 .stateful()
             {
                 OpsKind::Tracked(prep) => {
                     let (x, weight) = (x.into_primitive(), weight.into_primitive());
-                    let y = Flex::zm_conv2d(x.clone(), weight.clone(), stride, pad);
+                    let y = Flex::zm_conv2d(
+                        x.clone(),
+                        weight.clone(),
+                        bias.into_primitive(),
+                        stride,
+                        pad,
+                    );
                     prep.finish((x, weight, stride, pad), y)
                 }
                 OpsKind::UnTracked(prep) => prep.finish(Flex::zm_conv2d(
                     x.into_primitive(),
                     weight.into_primitive(),
+                    bias.into_primitive(),
                     stride,
                     pad,
                 )),
@@ -186,14 +239,17 @@ mod backward {
     #[derive(Debug)]
     struct ConvBackward;
 
-    impl Backward<Flex, 2> for ConvBackward {
+    impl Backward<Flex, 3> for ConvBackward {
         /// The input, the weight, the stride and the padding.
         type State = (FlexTensor, FlexTensor, usize, usize);
 
-        fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
-            let [node_x, node_weight] = ops.parents;
+        fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+            let [node_x, node_weight, node_bias] = ops.parents;
             let dy = grads.consume::<Flex>(&ops.node);
             let (x, weight, stride, pad) = ops.state;
+            if let Some(node) = node_bias {
+                grads.register::<Flex>(node.id, bias_grad(&dy));
+            }
             let (dx, dw) = gradients(
                 &x,
                 &weight,
@@ -231,6 +287,28 @@ mod backward {
     }
 
     type Grads = (Option<FlexTensor>, Option<FlexTensor>);
+
+    /// `Σ dy` over images and pixels, per channel.
+    fn bias_grad(dy: &FlexTensor) -> FlexTensor {
+        let Some(([_, c, h, w], dy_c)) = nchw(dy) else {
+            let x_shape = dy.layout().shape().clone();
+            let bias = FlexTensor::zeros(Shape::new([x_shape.dims::<4>()[1]]), dy.dtype());
+            let x = FlexTensor::zeros(x_shape, dy.dtype());
+            return <Flex as ModuleOps<Flex>>::conv2d_bias_backward(x, bias, dy.clone());
+        };
+        let values = dy_c.as_slice::<f32>().expect("contiguous f32");
+        let mut sums = vec![0.0f32; c];
+        for image in values.chunks_exact(c * h * w) {
+            for (sum, plane) in sums.iter_mut().zip(image.chunks_exact(h * w)) {
+                *sum += plane.iter().sum::<f32>();
+            }
+        }
+        FlexTensor::new(
+            Bytes::from_elems(sums),
+            Layout::contiguous(Shape::new([c])),
+            DType::F32,
+        )
+    }
 
     /// `(dx, dW)`, each only where wanted, on [`zm_conv::backward`]; `None` when it does not
     /// apply.

@@ -17,7 +17,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::fast_conv::conv2d;
+use crate::fast_conv::{conv2d, conv2d_affine};
 
 /// Epsilon of every norm in the trunk (torchvision and LeRobot both use 1e-5).
 pub const NORM_EPS: f64 = 1e-5;
@@ -134,7 +134,7 @@ pub struct ResNet18 {
 impl ResNet18 {
     /// `[B, 3, H, W]` normalized images → layer4 features `[B, 512, ⌈H/32⌉, ⌈W/32⌉]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<4> {
-        let x = relu(self.bn1.forward(conv2d(&self.conv1, images)));
+        let x = relu(self.bn1.after(&self.conv1, images));
         let x = self.maxpool.forward(x);
         [&self.layer1, &self.layer2, &self.layer3, &self.layer4]
             .into_iter()
@@ -179,8 +179,8 @@ impl BasicBlock {
             Some(down) => down.forward(x.clone()),
             None => x.clone(),
         };
-        let y = relu(self.bn1.forward(conv2d(&self.conv1, x)));
-        let y = self.bn2.forward(conv2d(&self.conv2, y));
+        let y = relu(self.bn1.after(&self.conv1, x));
+        let y = self.bn2.after(&self.conv2, y);
         relu(y + skip)
     }
 }
@@ -197,7 +197,7 @@ pub struct Downsample {
 impl Downsample {
     /// `norm(conv(x))`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.norm.forward(conv2d(&self.conv, x))
+        self.norm.after(&self.conv, x)
     }
 }
 
@@ -227,6 +227,17 @@ impl Norm2d {
         match self {
             Self::Frozen(bn) => bn.forward(x),
             Self::Group(gn) => gn.forward(x),
+        }
+    }
+
+    /// `self(conv(x))`; a frozen batch norm is folded into the convolution.
+    pub fn after(&self, conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+        match self {
+            Self::Frozen(bn) => {
+                let (scale, shift) = bn.folded();
+                conv2d_affine(conv, x, scale, shift)
+            }
+            Self::Group(gn) => gn.forward(conv2d(conv, x)),
         }
     }
 }

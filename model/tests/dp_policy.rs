@@ -207,8 +207,6 @@ fn loss_masks_padding_only_when_asked() {
 #[test]
 fn ema_follows_the_decay_schedule() {
     let device = Device::flex();
-    let model: Linear = LinearConfig::new(2, 1).init(&device);
-    let mut ema = Ema::new(&model, EmaConfig::default());
     let set = |m: &Linear, w: [f32; 2]| {
         let mut m = m.clone();
         m.weight = m
@@ -217,6 +215,10 @@ fn ema_follows_the_decay_schedule() {
             .map(|_| Tensor::<1>::from_floats(w, &device).reshape([2, 1]));
         m
     };
+    // A fixed start (not the random init, which depends on what other tests drew from the
+    // device's generator first), chosen so that the expected values below are exact in f32.
+    let model = set(&LinearConfig::new(2, 1).init(&device), [0.5, 0.25]);
+    let mut ema = Ema::new(&model, EmaConfig::default());
     let weights = |m: &Linear| m.weight.val().into_data().try_to_vec::<f32>().unwrap();
     // Update 1: decay 0, the shadow copies the model.
     let m1 = set(&model, [1.0, 2.0]);

@@ -175,16 +175,34 @@ impl Optimizer for FusedAdamW {
 
 #[cfg(test)]
 mod tests {
+    use burn::module::Param;
     use burn::nn::{Linear, LinearConfig};
     use burn::optim::{GradientsParams, ModuleOptimizer};
-    use burn::tensor::{Device, Distribution, Tensor};
+    use burn::tensor::{Device, Tensor};
 
     use super::*;
 
-    fn run(mut optimizer: ModuleOptimizer, lr: f64, device: &Device) -> Vec<f32> {
-        device.seed(3);
+    /// Fixed values (not the device's generator, which other tests draw from concurrently).
+    fn values(len: usize, salt: usize) -> Vec<f32> {
+        (0..len)
+            .map(|i| ((i * 37 + salt * 11) % 19) as f32 / 9.5 - 1.0)
+            .collect()
+    }
+
+    fn start(device: &Device) -> Linear {
         let mut layer: Linear = LinearConfig::new(7, 5).init(device);
-        let x = Tensor::<2>::random([4, 7], Distribution::Normal(0.0, 1.0), device);
+        let weight = Tensor::<1>::from_floats(&values(35, 1)[..], device).reshape([7, 5]);
+        layer.weight = Param::from_tensor(weight);
+        layer.bias = Some(Param::from_tensor(Tensor::<1>::from_floats(
+            &values(5, 2)[..],
+            device,
+        )));
+        layer
+    }
+
+    fn run(mut optimizer: ModuleOptimizer, lr: f64, device: &Device) -> Vec<f32> {
+        let mut layer = start(device);
+        let x = Tensor::<1>::from_floats(&values(28, 3)[..], device).reshape([4, 7]);
         for _ in 0..4 {
             let loss = layer.forward(x.clone()).powi_scalar(2).sum();
             let grads = GradientsParams::from_grads(loss.backward(), &layer);
@@ -223,16 +241,12 @@ mod tests {
                 .init();
             let (got, want) = (run(fused, 1e-2, &device), run(burn, 1e-2, &device));
             assert_eq!(got, want, "weight decay {weight_decay}");
-            let start = {
-                device.seed(3);
-                let layer: Linear = LinearConfig::new(7, 5).init(&device);
-                layer
-                    .weight
-                    .val()
-                    .into_data()
-                    .try_into_vec::<f32>()
-                    .unwrap()
-            };
+            let start = start(&device)
+                .weight
+                .val()
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap();
             assert_ne!(got[..start.len()], start[..], "the parameters moved");
         }
     }
