@@ -134,14 +134,9 @@ fn options(stride: usize, pad: usize) -> ConvOptions<2> {
     ConvOptions::new([stride, stride], [pad, pad], [1, 1], 1)
 }
 
-/// `[n, c, h, w]` and the values of a contiguous f32 copy, or `None` for other dtypes.
-fn nchw(t: &FlexTensor) -> Option<([usize; 4], FlexTensor)> {
-    contiguous_f32(t)
-}
-
 /// The dims and a contiguous f32 copy (a view when already contiguous), or `None` for other
 /// dtypes or ranks.
-pub(crate) fn contiguous_f32<const D: usize>(t: &FlexTensor) -> Option<([usize; D], FlexTensor)> {
+fn contiguous_f32<const D: usize>(t: &FlexTensor) -> Option<([usize; D], FlexTensor)> {
     if t.dtype() != DType::F32 {
         return None;
     }
@@ -153,7 +148,7 @@ pub(crate) fn contiguous_f32<const D: usize>(t: &FlexTensor) -> Option<([usize; 
     Some((dims, t.to_contiguous()))
 }
 
-pub(crate) fn f32_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
+fn f32_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
     FlexTensor::new(
         Bytes::from_elems(values),
         Layout::contiguous(Shape::new(shape)),
@@ -169,8 +164,8 @@ fn forward(
     stride: usize,
     pad: usize,
 ) -> Option<FlexTensor> {
-    let ([n, c_in, h, w], x) = nchw(x)?;
-    let ([c_out, _, k, _], weight) = nchw(weight)?;
+    let ([n, c_in, h, w], x) = contiguous_f32(x)?;
+    let ([c_out, _, k, _], weight) = contiguous_f32(weight)?;
     let ([c_bias], bias) = contiguous_f32::<1>(bias)?;
     (c_bias == c_out).then_some(())?;
     let geometry = Geometry { k, stride, pad };
@@ -290,11 +285,11 @@ mod backward {
 
     /// `Σ dy` over images and pixels, per channel.
     fn bias_grad(dy: &FlexTensor) -> FlexTensor {
-        let Some(([_, c, h, w], dy_c)) = nchw(dy) else {
-            let x_shape = dy.layout().shape().clone();
-            let bias = FlexTensor::zeros(Shape::new([x_shape.dims::<4>()[1]]), dy.dtype());
-            let x = FlexTensor::zeros(x_shape, dy.dtype());
-            return <Flex as ModuleOps<Flex>>::conv2d_bias_backward(x, bias, dy.clone());
+        let Some(([_, c, h, w], dy_c)) = contiguous_f32(dy) else {
+            // burn's own reads only the batch size from its first argument, which `dy` shares.
+            let channels = dy.layout().shape().dims::<4>()[1];
+            let bias = FlexTensor::zeros(Shape::new([channels]), dy.dtype());
+            return <Flex as ModuleOps<Flex>>::conv2d_bias_backward(dy.clone(), bias, dy.clone());
         };
         let values = dy_c.as_slice::<f32>().expect("contiguous f32");
         let mut sums = vec![0.0f32; c];
@@ -303,11 +298,7 @@ mod backward {
                 *sum += plane.iter().sum::<f32>();
             }
         }
-        FlexTensor::new(
-            Bytes::from_elems(sums),
-            Layout::contiguous(Shape::new([c])),
-            DType::F32,
-        )
+        f32_tensor(sums, [c])
     }
 
     /// `(dx, dW)`, each only where wanted, on [`zm_conv::backward`]; `None` when it does not
@@ -319,9 +310,9 @@ mod backward {
         (stride, pad): (usize, usize),
         (want_dx, want_dw): (bool, bool),
     ) -> Option<Grads> {
-        let ([n, c_in, h, w], x) = nchw(x)?;
-        let ([c_out, _, k, _], weight) = nchw(weight)?;
-        let ([_, _, ho, wo], dy) = nchw(dy)?;
+        let ([n, c_in, h, w], x) = contiguous_f32(x)?;
+        let ([c_out, _, k, _], weight) = contiguous_f32(weight)?;
+        let ([_, _, ho, wo], dy) = contiguous_f32(dy)?;
         let geometry = Geometry { k, stride, pad };
         let dy_nchw = dy.as_slice::<f32>()?;
         let dx = if want_dx {
