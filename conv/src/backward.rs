@@ -17,7 +17,9 @@ use zm_sgemm::{self as sgemm, Epilogue, Lhs, PackedRhs, Run};
 
 use crate::buffers::{recycle, take};
 use crate::conv::{Conv, Geometry};
-use crate::nhwc::{Nhwc, pad};
+use std::ops::Deref;
+
+use crate::nhwc::{Nhwc, NhwcView, pad};
 
 /// Bytes of patches one weight-gradient product takes (a few L2s: long enough runs, and the
 /// block stays in cache while every output-channel row passes over it).
@@ -25,13 +27,14 @@ const PATCH_BLOCK_BYTES: usize = 4 << 20;
 
 /// `dx` `[n, h, w, c_in]` of `conv(x, weight)` from `dy` `[n, ho, wo, c_out]`, where `(h, w)` is
 /// the input's size.
-pub fn input_grad(
+pub fn input_grad<D: Deref<Target = [f32]>>(
     weight: &[f32],
     c_in: usize,
     geometry: Geometry,
-    dy: &Nhwc,
+    dy: &Nhwc<D>,
     (h, w): (usize, usize),
 ) -> Option<Nhwc> {
+    let dy = &dy.view();
     if !sgemm::avx512_available() {
         return None;
     }
@@ -44,7 +47,12 @@ pub fn input_grad(
     }
 }
 
-fn input_grad_by_flipped_conv(weight: &[f32], c_in: usize, geometry: Geometry, dy: &Nhwc) -> Nhwc {
+fn input_grad_by_flipped_conv(
+    weight: &[f32],
+    c_in: usize,
+    geometry: Geometry,
+    dy: &NhwcView<'_>,
+) -> Nhwc {
     let Geometry { k, pad, .. } = geometry;
     let c_out = dy.c;
     // The flipped convolution reads `dy`'s channels and writes `x`'s: its weight row
@@ -71,7 +79,7 @@ fn input_grad_by_scatter(
     weight: &[f32],
     c_in: usize,
     geometry: Geometry,
-    dy: &Nhwc,
+    dy: &NhwcView<'_>,
     (h, w): (usize, usize),
 ) -> Option<Nhwc> {
     let Geometry { k, stride, pad } = geometry;
@@ -131,8 +139,8 @@ fn input_grad_by_scatter(
 
 /// `dW` `[c_out, c_in, k, k]` of `conv(x, W)` from `x` `[n, h, w, c_in]` and the channels-first
 /// output gradient `dy_nchw` `[n, c_out, ho, wo]`.
-pub fn weight_grad(
-    x: &Nhwc,
+pub fn weight_grad<D: Deref<Target = [f32]>>(
+    x: &Nhwc<D>,
     dy_nchw: &[f32],
     c_out: usize,
     geometry: Geometry,
@@ -140,6 +148,7 @@ pub fn weight_grad(
     if !sgemm::avx512_available() {
         return None;
     }
+    let x = &x.view();
     let Geometry { k, stride, pad: p } = geometry;
     let (ho, wo) = geometry.output_size(x.h, x.w);
     let pixels = ho * wo;
@@ -147,7 +156,7 @@ pub fn weight_grad(
     let c = x.c;
     let patch = k * k * c;
     let padded = pad(x, p);
-    let source = padded.as_ref().unwrap_or(x);
+    let source = padded.as_ref().map_or(*x, Nhwc::view);
     let (hp, wp) = (source.h, source.w);
     // A block is `images` whole images, or one image's pixels `first..first + len`.
     let block_rows = (PATCH_BLOCK_BYTES / (4 * patch)).clamp(128, 4096);
@@ -225,6 +234,65 @@ pub fn weight_grad(
         }
     }
     Some(grad)
+}
+
+/// `Σ dy` over images and pixels, per channel: the gradient of a convolution's bias.
+pub fn bias_grad<D: Deref<Target = [f32]> + Sync>(dy: &Nhwc<D>) -> Vec<f32> {
+    let c = dy.c;
+    // A few thousand pixels per task, each task summing into its own row of sums.
+    dy.data
+        .par_chunks(c * 2048)
+        .fold(
+            || vec![0.0f32; c],
+            |mut sums, pixels| {
+                for pixel in pixels.chunks_exact(c) {
+                    sums.iter_mut().zip(pixel).for_each(|(s, v)| *s += v);
+                }
+                sums
+            },
+        )
+        .reduce(
+            || vec![0.0f32; c],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                a
+            },
+        )
+}
+
+/// `grad · [out > 0]`: the gradient through a ReLU, from the ReLU's output, in a new buffer.
+pub fn relu_grad(grad: &[f32], out: &[f32]) -> Vec<f32> {
+    assert_eq!(grad.len(), out.len(), "gradient and output sizes");
+    let mut masked = take(grad.len());
+    masked
+        .par_chunks_mut(1 << 14)
+        .zip(grad.par_chunks(1 << 14).zip(out.par_chunks(1 << 14)))
+        .for_each(|(m, (g, y))| {
+            for ((m, &g), &y) in m.iter_mut().zip(g).zip(y) {
+                *m = if y > 0.0 { g } else { 0.0 };
+            }
+        });
+    masked
+}
+
+/// `grad ← grad · [out > 0]`: the gradient through a ReLU, from the ReLU's output.
+pub fn relu_grad_in_place(grad: &mut [f32], out: &[f32]) {
+    assert_eq!(grad.len(), out.len(), "gradient and output sizes");
+    grad.par_chunks_mut(1 << 14)
+        .zip(out.par_chunks(1 << 14))
+        .for_each(|(g, y)| {
+            g.iter_mut()
+                .zip(y)
+                .for_each(|(g, &y)| *g = if y > 0.0 { *g } else { 0.0 });
+        });
+}
+
+/// `sum ← sum + other`, elementwise.
+pub fn add_in_place(sum: &mut [f32], other: &[f32]) {
+    assert_eq!(sum.len(), other.len(), "summand sizes");
+    sum.par_chunks_mut(1 << 14)
+        .zip(other.par_chunks(1 << 14))
+        .for_each(|(s, o)| s.iter_mut().zip(o).for_each(|(s, o)| *s += o));
 }
 
 #[cfg(test)]

@@ -12,7 +12,9 @@ use rayon::prelude::*;
 use zm_sgemm::{self as sgemm, Epilogue, Lhs, PackedRhs, Run};
 
 use crate::buffers::{recycle, take};
-use crate::nhwc::{Nhwc, pad};
+use std::ops::Deref;
+
+use crate::nhwc::{Nhwc, NhwcView, pad};
 use crate::winograd::WinogradConv;
 
 /// A square-kernel convolution (no dilation, no groups, symmetric padding), ready for
@@ -122,14 +124,21 @@ impl Conv {
         self.c_out
     }
 
-    /// `relu?(conv(x) + bias + residual?)`. The residual, when given, has the output's shape.
-    pub fn forward(&self, x: &Nhwc, residual: Option<&Nhwc>, relu: bool) -> Nhwc {
+    /// `relu?(conv(x) + bias + residual?)`. The residual, when given, holds the output's
+    /// `[n, ho, wo, c_out]` values.
+    pub fn forward<D: Deref<Target = [f32]>>(
+        &self,
+        x: &Nhwc<D>,
+        residual: Option<&[f32]>,
+        relu: bool,
+    ) -> Nhwc {
+        let x = &x.view();
         let (k, s, p) = (self.k, self.stride, self.pad);
         let ho = (x.h + 2 * p - k) / s + 1;
         let wo = (x.w + 2 * p - k) / s + 1;
         let epilogue = Epilogue {
             bias: Some(&self.bias),
-            residual: residual.map(|r| &r.data[..]),
+            residual,
             relu,
         };
         let fresh_output = || take(x.n * ho * wo * self.c_out);
@@ -171,14 +180,14 @@ impl Conv {
     fn in_place(
         &self,
         rhs: &PackedRhs,
-        x: &Nhwc,
+        x: &NhwcView<'_>,
         (ho, wo): (usize, usize),
         out: &mut [f32],
         epilogue: Epilogue<'_>,
     ) {
         let (k, s, c) = (self.k, self.stride, x.c);
         let padded = pad(x, self.pad);
-        let source = padded.as_ref().unwrap_or(x);
+        let source = padded.as_ref().map_or(*x, Nhwc::view);
         let (hp, wp) = (source.h, source.w);
         let offsets: Vec<usize> = (0..x.n)
             .flat_map(|img| {
@@ -194,7 +203,7 @@ impl Conv {
             })
             .collect();
         let lhs = Lhs {
-            data: &source.data,
+            data: source.data,
             row_offsets: &offsets,
             runs: &runs,
             run_len: k * c,
@@ -210,7 +219,7 @@ impl Conv {
     fn through_patches(
         &self,
         rhs: &PackedRhs,
-        x: &Nhwc,
+        x: &NhwcView<'_>,
         (ho, wo): (usize, usize),
         out: &mut [f32],
         epilogue: Epilogue<'_>,
@@ -223,7 +232,7 @@ impl Conv {
         };
         let offsets = Lhs::dense_offsets(x.n * ho * wo, kk);
         let lhs = Lhs {
-            data: patches.as_deref().unwrap_or(&x.data),
+            data: patches.as_deref().unwrap_or(x.data),
             row_offsets: &offsets,
             runs: &[Run {
                 offset: 0,
@@ -242,10 +251,10 @@ impl Conv {
     fn with_gemm_crate(
         &self,
         weight: &[f32],
-        x: &Nhwc,
+        x: &NhwcView<'_>,
         (ho, wo): (usize, usize),
         out: &mut [f32],
-        residual: Option<&Nhwc>,
+        residual: Option<&[f32]>,
         relu: bool,
     ) {
         let m = x.n * ho * wo;
@@ -255,10 +264,7 @@ impl Conv {
             .for_each(|(i, row)| {
                 row.copy_from_slice(&self.bias);
                 if let Some(r) = residual {
-                    for (o, v) in row
-                        .iter_mut()
-                        .zip(&r.data[i * self.c_out..(i + 1) * self.c_out])
-                    {
+                    for (o, v) in row.iter_mut().zip(&r[i * self.c_out..(i + 1) * self.c_out]) {
                         *o += v;
                     }
                 }
@@ -268,7 +274,7 @@ impl Conv {
         } else {
             Some(self.im2col(x, ho, wo))
         };
-        let lhs = patches.as_deref().unwrap_or(&x.data);
+        let lhs = patches.as_deref().unwrap_or(x.data);
         // SAFETY: `out` is `m × c_out`, `lhs` is `m × kk` and `weight` is `kk × c_out`, all
         // row-major and contiguous, as the strides passed say; nothing else aliases `out`.
         unsafe {
@@ -304,7 +310,7 @@ impl Conv {
     }
 
     /// `[n·ho·wo, k·k·c_in]` patches, zero outside the image.
-    fn im2col(&self, x: &Nhwc, ho: usize, wo: usize) -> Vec<f32> {
+    fn im2col(&self, x: &NhwcView<'_>, ho: usize, wo: usize) -> Vec<f32> {
         let (k, s, p, c) = (self.k, self.stride, self.pad as isize, x.c);
         let kk = k * k * c;
         let mut patches = take(x.n * ho * wo * kk);

@@ -20,4 +20,4 @@ pub mod winograd;
 pub use buffers::{recycle, take};
 pub use conv::{Conv, Geometry};
 pub use max_pool::max_pool_3x3_s2;
-pub use nhwc::Nhwc;
+pub use nhwc::{Nhwc, NhwcView};

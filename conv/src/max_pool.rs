@@ -6,7 +6,8 @@ use crate::buffers::take;
 use crate::nhwc::Nhwc;
 
 /// 3×3 stride-2 max-pool with padding 1 (padding never wins), as ResNet's.
-pub fn max_pool_3x3_s2(x: &Nhwc) -> Nhwc {
+pub fn max_pool_3x3_s2<D: std::ops::Deref<Target = [f32]>>(x: &Nhwc<D>) -> Nhwc {
+    let x = &x.view();
     let (ho, wo, c) = ((x.h + 2 - 3) / 2 + 1, (x.w + 2 - 3) / 2 + 1, x.c);
     let mut out = take(x.n * ho * wo * c);
     out.fill(f32::NEG_INFINITY);

@@ -1,14 +1,17 @@
 //! Channels-last (NHWC) activations and the layout changes and padding around them.
 
+use std::ops::Deref;
+
 use rayon::prelude::*;
 
 use crate::buffers::take;
 
-/// A batch of channels-last activations `[n, h, w, c]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Nhwc {
+/// A batch of channels-last activations `[n, h, w, c]`, owning its values (`Vec<f32>`, the
+/// default) or borrowing them ([`NhwcView`]: another tensor's storage, read in place).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Nhwc<D = Vec<f32>> {
     /// Row-major values.
-    pub data: Vec<f32>,
+    pub data: D,
     /// Images.
     pub n: usize,
     /// Rows.
@@ -19,6 +22,42 @@ pub struct Nhwc {
     pub c: usize,
 }
 
+/// Channels-last activations borrowed from elsewhere.
+pub type NhwcView<'a> = Nhwc<&'a [f32]>;
+
+impl<D> Nhwc<D> {
+    /// Other values of the same shape.
+    pub fn with_data<E>(&self, data: E) -> Nhwc<E> {
+        Nhwc {
+            data,
+            n: self.n,
+            h: self.h,
+            w: self.w,
+            c: self.c,
+        }
+    }
+}
+
+impl<D: Deref<Target = [f32]>> Nhwc<D> {
+    /// The same activations, borrowed.
+    pub fn view(&self) -> NhwcView<'_> {
+        Nhwc {
+            data: &self.data,
+            n: self.n,
+            h: self.h,
+            w: self.w,
+            c: self.c,
+        }
+    }
+
+    /// The channels-first `[n, c, h, w]` values.
+    pub fn to_nchw(&self) -> Vec<f32> {
+        let mut out = take(self.data.len());
+        transpose_images(&self.data, &mut out, self.h * self.w, self.c);
+        out
+    }
+}
+
 impl Nhwc {
     /// From channels-first `[n, c, h, w]` values.
     pub fn from_nchw(values: &[f32], n: usize, c: usize, h: usize, w: usize) -> Self {
@@ -26,13 +65,6 @@ impl Nhwc {
         let mut data = take(values.len());
         transpose_images(values, &mut data, c, h * w);
         Self { data, n, h, w, c }
-    }
-
-    /// The channels-first `[n, c, h, w]` values.
-    pub fn to_nchw(&self) -> Vec<f32> {
-        let mut out = vec![0.0; self.data.len()];
-        transpose_images(&self.data, &mut out, self.h * self.w, self.c);
-        out
     }
 
     /// `[n, h, w, c]` zeros.
@@ -87,7 +119,7 @@ fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
 }
 
 /// `x` with `p` zero cells around every image (`None` when `p` is 0).
-pub(crate) fn pad(x: &Nhwc, p: usize) -> Option<Nhwc> {
+pub(crate) fn pad(x: &NhwcView<'_>, p: usize) -> Option<Nhwc> {
     if p == 0 {
         return None;
     }

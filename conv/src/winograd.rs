@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use zm_sgemm::{self as sgemm, Epilogue, Lhs, Out, PackedRhs, Run};
 
 use crate::buffers::{recycle, take};
-use crate::nhwc::Nhwc;
+use crate::nhwc::{Nhwc, NhwcView};
 
 /// Transformed tile positions.
 const XI: usize = 16;
@@ -87,7 +87,7 @@ impl WinogradConv {
     }
 
     /// `relu?(conv(x) + bias + residual?)`, the output the same size as `x`.
-    pub fn forward(&self, x: &Nhwc, residual: Option<&Nhwc>, relu: bool) -> Nhwc {
+    pub fn forward(&self, x: &NhwcView<'_>, residual: Option<&[f32]>, relu: bool) -> Nhwc {
         assert_eq!(x.c, self.c_in, "input channels");
         let (th, tw) = (x.h.div_ceil(2), x.w.div_ceil(2));
         let tiles = x.n * th * tw;
@@ -128,7 +128,7 @@ impl WinogradConv {
     /// [0, 1, 0, -1]].
     fn input_transform(
         &self,
-        x: &Nhwc,
+        x: &NhwcView<'_>,
         tiles: std::ops::Range<usize>,
         (th, tw): (usize, usize),
     ) -> Vec<f32> {
@@ -207,8 +207,8 @@ impl WinogradConv {
         m: &[f32],
         tiles: std::ops::Range<usize>,
         (th, tw): (usize, usize),
-        x: &Nhwc,
-        residual: Option<&Nhwc>,
+        x: &NhwcView<'_>,
+        residual: Option<&[f32]>,
         relu: bool,
         out: Out,
     ) {
@@ -249,7 +249,7 @@ impl WinogradConv {
                     // SAFETY: `pixel..pixel + c` is inside the output, and only this tile
                     // writes it (the caller's contract).
                     let dst = unsafe { std::slice::from_raw_parts_mut(out.get().add(pixel), c) };
-                    let skip = residual.map(|r| &r.data[pixel..pixel + c]);
+                    let skip = residual.map(|r| &r[pixel..pixel + c]);
                     finish(dst, &sums, &self.bias, skip, relu);
                 }
             }
@@ -366,7 +366,7 @@ mod tests {
             .zip(&residual.data)
             .map(|(v, r)| (v + r).max(0.0))
             .collect();
-        let got = conv.forward(&x, Some(&residual), true);
+        let got = conv.forward(&x.view(), Some(&residual.data), true);
         assert_eq!((got.h, got.w, got.c), (h, w, c_out));
         let worst = got
             .data
@@ -375,7 +375,7 @@ mod tests {
             .map(|(g, w)| (g - w).abs())
             .fold(0.0f32, f32::max);
         assert!(worst < 1e-4, "{worst}");
-        let plain = conv.forward(&x, None, false);
+        let plain = conv.forward(&x.view(), None, false);
         let want = direct(&x, &weight, &bias, c_out);
         assert!(
             plain

@@ -12,15 +12,17 @@
 //! The op is a burn backend extension: [`ChannelsLastConv`] is implemented for `Flex` (the
 //! forward) and for `Autodiff<Flex>` (the forward plus a hand-written backward step).
 
-use burn::backend::flex::{FlexTensor, Layout};
+use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Bytes, DType, DispatchDevice, Flex, Shape, backend_extension};
+use burn::backend::{DispatchDevice, Flex, backend_extension};
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor};
-use zm_conv::{Conv, Geometry, Nhwc, recycle};
+use zm_conv::{Conv, Geometry, recycle};
+
+use crate::channels_last::{contiguous_f32, f32_tensor, nhwc_of, release};
 
 /// A bias-free, square-kernel convolution with equal strides and symmetric padding, on the
 /// project's kernels.
@@ -73,12 +75,19 @@ pub fn conv2d_affine(conv: &Conv2d, x: Tensor<4>, scale: Tensor<1>, shift: Tenso
     let Some((stride, pad)) = supported(conv).filter(|_| uses_project_kernels(&x.device())) else {
         return conv.forward(x) * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1]);
     };
+    let (weight, bias) = folded(conv, scale, shift);
+    project_conv(x, weight, bias, stride, pad)
+}
+
+/// The weight and bias of `conv(x)·scale + shift` (per output channel) as one convolution.
+pub(crate) fn folded(conv: &Conv2d, scale: Tensor<1>, shift: Tensor<1>) -> (Tensor<4>, Tensor<1>) {
+    let [c] = scale.dims();
     let weight = conv.weight.val() * scale.clone().reshape([c, 1, 1, 1]);
     let bias = match &conv.bias {
         Some(b) => b.val() * scale + shift,
         None => shift,
     };
-    project_conv(x, weight, bias, stride, pad)
+    (weight, bias)
 }
 
 fn project_conv(
@@ -98,7 +107,7 @@ fn project_conv(
 }
 
 /// `(stride, pad)` when [`zm_conv`] covers the layer's geometry.
-fn supported(conv: &Conv2d) -> Option<(usize, usize)> {
+pub(crate) fn supported(conv: &Conv2d) -> Option<(usize, usize)> {
     let [_, _, kh, kw] = conv.weight.val().dims();
     let pad = match conv.padding {
         PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
@@ -134,28 +143,6 @@ fn options(stride: usize, pad: usize) -> ConvOptions<2> {
     ConvOptions::new([stride, stride], [pad, pad], [1, 1], 1)
 }
 
-/// The dims and a contiguous f32 copy (a view when already contiguous), or `None` for other
-/// dtypes or ranks.
-fn contiguous_f32<const D: usize>(t: &FlexTensor) -> Option<([usize; D], FlexTensor)> {
-    if t.dtype() != DType::F32 {
-        return None;
-    }
-    let shape = t.layout().shape();
-    if shape.num_dims() != D {
-        return None;
-    }
-    let dims: [usize; D] = shape.dims();
-    Some((dims, t.to_contiguous()))
-}
-
-fn f32_tensor<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
-    FlexTensor::new(
-        Bytes::from_elems(values),
-        Layout::contiguous(Shape::new(shape)),
-        DType::F32,
-    )
-}
-
 /// The forward on [`zm_conv`], or `None` when it does not apply (then burn's conv2d runs).
 fn forward(
     x: &FlexTensor,
@@ -164,10 +151,10 @@ fn forward(
     stride: usize,
     pad: usize,
 ) -> Option<FlexTensor> {
-    let ([n, c_in, h, w], x) = contiguous_f32(x)?;
-    let ([c_out, _, k, _], weight) = contiguous_f32(weight)?;
+    let input = nhwc_of(x)?;
+    let ([c_out, c_in, k, _], weight) = contiguous_f32(weight)?;
     let ([c_bias], bias) = contiguous_f32::<1>(bias)?;
-    (c_bias == c_out).then_some(())?;
+    (c_bias == c_out && c_in == input.c).then_some(())?;
     let geometry = Geometry { k, stride, pad };
     let rows = Conv::weight_rows(weight.as_slice::<f32>()?, c_out, c_in, k, None);
     let conv = Conv::new(
@@ -177,10 +164,9 @@ fn forward(
         c_out,
         geometry,
     );
-    let input = Nhwc::from_nchw(x.as_slice::<f32>()?, n, c_in, h, w);
     let y = conv.forward(&input, None, false);
-    recycle(input.data);
-    let shape = [n, c_out, y.h, y.w];
+    let shape = [input.n, c_out, y.h, y.w];
+    release(input);
     let values = y.to_nchw();
     recycle(y.data);
     Some(f32_tensor(values, shape))
@@ -188,6 +174,7 @@ fn forward(
 
 #[cfg(feature = "autodiff")]
 mod backward {
+    use burn::backend::Shape;
     use burn::backend::autodiff::Autodiff;
     use burn::backend::autodiff::checkpoint::base::Checkpointer;
     use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -285,19 +272,15 @@ mod backward {
 
     /// `Σ dy` over images and pixels, per channel.
     fn bias_grad(dy: &FlexTensor) -> FlexTensor {
-        let Some(([_, c, h, w], dy_c)) = contiguous_f32(dy) else {
+        let Some(dy_nhwc) = nhwc_of(dy) else {
             // burn's own reads only the batch size from its first argument, which `dy` shares.
             let channels = dy.layout().shape().dims::<4>()[1];
             let bias = FlexTensor::zeros(Shape::new([channels]), dy.dtype());
             return <Flex as ModuleOps<Flex>>::conv2d_bias_backward(dy.clone(), bias, dy.clone());
         };
-        let values = dy_c.as_slice::<f32>().expect("contiguous f32");
-        let mut sums = vec![0.0f32; c];
-        for image in values.chunks_exact(c * h * w) {
-            for (sum, plane) in sums.iter_mut().zip(image.chunks_exact(h * w)) {
-                *sum += plane.iter().sum::<f32>();
-            }
-        }
+        let sums = zm_conv::backward::bias_grad(&dy_nhwc);
+        let c = sums.len();
+        release(dy_nhwc);
         f32_tensor(sums, [c])
     }
 
@@ -310,13 +293,12 @@ mod backward {
         (stride, pad): (usize, usize),
         (want_dx, want_dw): (bool, bool),
     ) -> Option<Grads> {
-        let ([n, c_in, h, w], x) = contiguous_f32(x)?;
-        let ([c_out, _, k, _], weight) = contiguous_f32(weight)?;
-        let ([_, _, ho, wo], dy) = contiguous_f32(dy)?;
+        let x = nhwc_of(x)?;
+        let ([c_out, c_in, k, _], weight) = contiguous_f32(weight)?;
+        let dy = nhwc_of(dy)?;
         let geometry = Geometry { k, stride, pad };
-        let dy_nchw = dy.as_slice::<f32>()?;
+        let (n, h, w) = (x.n, x.h, x.w);
         let dx = if want_dx {
-            let dy = Nhwc::from_nchw(dy_nchw, n, c_out, ho, wo);
             let dx = zm_conv::backward::input_grad(
                 weight.as_slice::<f32>()?,
                 c_in,
@@ -324,7 +306,6 @@ mod backward {
                 &dy,
                 (h, w),
             )?;
-            recycle(dy.data);
             let values = dx.to_nchw();
             recycle(dx.data);
             Some(f32_tensor(values, [n, c_in, h, w]))
@@ -332,13 +313,15 @@ mod backward {
             None
         };
         let dw = if want_dw {
-            let x = Nhwc::from_nchw(x.as_slice::<f32>()?, n, c_in, h, w);
-            let dw = zm_conv::backward::weight_grad(&x, dy_nchw, c_out, geometry)?;
-            recycle(x.data);
+            let dy_nchw = dy.to_nchw();
+            let dw = zm_conv::backward::weight_grad(&x, &dy_nchw, c_out, geometry)?;
+            recycle(dy_nchw);
             Some(f32_tensor(dw, [c_out, c_in, k, k]))
         } else {
             None
         };
+        release(dy);
+        release(x);
         Some((dx, dw))
     }
 }

@@ -3,8 +3,10 @@
 //! parity tests share with the PyTorch peer.
 
 pub mod act;
+mod channels_last;
 pub mod checkpoint;
 pub mod diffusion;
+pub mod fast_block;
 pub mod fast_conv;
 pub mod lerobot;
 pub mod parity;

@@ -17,7 +17,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::fast_conv::{conv2d, conv2d_affine};
+use crate::fast_block::{self, Folded};
+use crate::fast_conv::{self, conv2d, conv2d_affine, uses_project_kernels};
 
 /// Epsilon of every norm in the trunk (torchvision and LeRobot both use 1e-5).
 pub const NORM_EPS: f64 = 1e-5;
@@ -159,7 +160,9 @@ pub struct BasicBlock {
 }
 
 impl BasicBlock {
-    fn new(c_in: usize, c_out: usize, stride: usize, norm: NormKind, device: &Device) -> Self {
+    /// A block from `c_in` to `c_out` channels whose first convolution has `stride`, with a
+    /// 1×1 downsampling skip when the channels or the size change.
+    pub fn new(c_in: usize, c_out: usize, stride: usize, norm: NormKind, device: &Device) -> Self {
         let downsample = (stride != 1 || c_in != c_out).then(|| Downsample {
             conv: conv(c_in, c_out, 1, stride, 0, device),
             norm: Norm2d::new(norm, c_out, device),
@@ -175,6 +178,45 @@ impl BasicBlock {
 
     /// `relu(bn2(conv2(relu(bn1(conv1(x))))) + skip(x))`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        match self.folded(&x) {
+            Some((conv1, conv2, down)) => {
+                fast_block::basic_block(x, conv1, conv2, down, self.conv1.stride[0])
+            }
+            None => self.forward_by_layers(x),
+        }
+    }
+
+    /// The folded convolutions, when the block runs as one op on the project's kernels
+    /// ([`fast_block`]: frozen batch norms, a basic block's geometry, flex with AVX-512).
+    fn folded(&self, x: &Tensor<4>) -> Option<(Folded, Folded, Option<Folded>)> {
+        if !uses_project_kernels(&x.device()) {
+            return None;
+        }
+        let fold = |conv: &Conv2d, norm: &Norm2d, (k, stride, pad)| -> Option<Folded> {
+            let Norm2d::Frozen(bn) = norm else {
+                return None;
+            };
+            let fits = fast_conv::supported(conv) == Some((stride, pad))
+                && conv.weight.val().dims()[2] == k;
+            fits.then(|| {
+                let (scale, shift) = bn.folded();
+                fast_conv::folded(conv, scale, shift)
+            })
+        };
+        let stride = self.conv1.stride[0];
+        let conv1 = fold(&self.conv1, &self.bn1, (3, stride, 1))?;
+        let conv2 = fold(&self.conv2, &self.bn2, (3, 1, 1))?;
+        let down = match &self.downsample {
+            Some(d) => Some(fold(&d.conv, &d.norm, (1, stride, 0))?),
+            None if stride == 1 => None,
+            None => return None,
+        };
+        fast_block::accepts(x, &conv1, &conv2, down.as_ref()).then_some((conv1, conv2, down))
+    }
+
+    /// The block layer by layer, on any device and norm (what [`BasicBlock::forward`] does
+    /// when the block cannot run as one op).
+    pub fn forward_by_layers(&self, x: Tensor<4>) -> Tensor<4> {
         let skip = match &self.downsample {
             Some(down) => down.forward(x.clone()),
             None => x.clone(),

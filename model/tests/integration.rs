@@ -10,4 +10,5 @@ mod dp_import;
 mod dp_parity;
 mod dp_policy;
 mod dp_scheduler;
+mod fast_block;
 mod fast_conv;

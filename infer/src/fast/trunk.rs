@@ -71,7 +71,9 @@ impl FastResNet {
         for b in &self.blocks {
             let skip = b.downsample.as_ref().map(|d| d.forward(&x, None, false));
             let y = b.conv1.forward(&x, None, true);
-            let out = b.conv2.forward(&y, Some(skip.as_ref().unwrap_or(&x)), true);
+            let out = b
+                .conv2
+                .forward(&y, Some(&skip.as_ref().unwrap_or(&x).data), true);
             recycle(y.data);
             if let Some(s) = skip {
                 recycle(s.data);

@@ -1,0 +1,108 @@
+//! ResNet's basic block as one op (`zm_model::fast_block`) against the same block layer by
+//! layer: the same output, and (with the `autodiff` feature) the same gradients of the input
+//! and of every convolution weight, for an identity skip and a strided 1×1 skip, chained so
+//! that the second block reads the first one's channels-last output.
+
+use burn::module::Param;
+use burn::tensor::{Device, Distribution, Tensor};
+use zm_model::fast_conv;
+use zm_model::resnet::{BasicBlock, Norm2d, NormKind};
+
+/// A strided block with a downsampling skip, then an identity block, with batch norms that
+/// are not the identity.
+fn blocks(device: &Device) -> [BasicBlock; 2] {
+    let mut blocks = [
+        BasicBlock::new(4, 6, 2, NormKind::FrozenBatchNorm, device),
+        BasicBlock::new(6, 6, 1, NormKind::FrozenBatchNorm, device),
+    ];
+    for block in &mut blocks {
+        let mut norms = vec![&mut block.bn1, &mut block.bn2];
+        if let Some(down) = &mut block.downsample {
+            norms.push(&mut down.norm);
+        }
+        for (i, norm) in norms.into_iter().enumerate() {
+            let Norm2d::Frozen(bn) = norm else {
+                unreachable!("frozen batch norms were asked for")
+            };
+            let ramp = |from: f32, step: f32| {
+                let values: Vec<f32> = (0..6).map(|c| from + step * (c + i) as f32).collect();
+                Param::from_tensor(Tensor::<1>::from_floats(values.as_slice(), device))
+                    .set_require_grad(false)
+            };
+            bn.weight = ramp(0.6, 0.1);
+            bn.bias = ramp(-0.2, 0.07);
+            bn.running_mean = ramp(0.1, -0.03);
+            bn.running_var = ramp(0.5, 0.2);
+        }
+    }
+    blocks
+}
+
+fn worst<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
+    (a - b).abs().max().into_scalar()
+}
+
+fn input(device: &Device) -> Tensor<4> {
+    Tensor::<4>::random([2, 4, 9, 11], Distribution::Normal(0.0, 1.0), device)
+}
+
+#[test]
+fn the_forward_matches_the_layers() {
+    let device = Device::flex();
+    if !fast_conv::uses_project_kernels(&device) {
+        eprintln!("skipped: no AVX-512 here, so blocks run layer by layer");
+        return;
+    }
+    let [a, b] = blocks(&device);
+    let x = input(&device);
+    let fused = b.forward(a.forward(x.clone()));
+    let layers = b.forward_by_layers(a.forward_by_layers(x));
+    assert_eq!(fused.dims(), [2, 6, 5, 6]);
+    let err = worst(fused, layers);
+    assert!(err < 1e-4, "{err}");
+}
+
+#[cfg(feature = "autodiff")]
+#[test]
+fn the_gradients_match_the_layers() {
+    let device = Device::flex().autodiff();
+    if !fast_conv::uses_project_kernels(&device) {
+        eprintln!("skipped: no AVX-512 here, so blocks run layer by layer");
+        return;
+    }
+    let [a, b] = blocks(&device);
+    let x = input(&device);
+    // A probe that weighs every output differently, so a misplaced gradient shows.
+    let probe = |y: Tensor<4>| {
+        let r = Tensor::<4>::ones(y.dims(), &device).cumsum(3) / 7.0;
+        (y * r).sum()
+    };
+    let grads_of = |fused: bool| {
+        let x = x.clone().detach().require_grad();
+        let y = if fused {
+            b.forward(a.forward(x.clone()))
+        } else {
+            b.forward_by_layers(a.forward_by_layers(x.clone()))
+        };
+        let grads = probe(y).backward();
+        let down = &a
+            .downsample
+            .as_ref()
+            .expect("a strided block has a skip")
+            .conv;
+        let weights = [&a.conv1, &a.conv2, down, &b.conv1, &b.conv2];
+        let dw: Vec<Tensor<4>> = weights
+            .iter()
+            .map(|conv| conv.weight.val().grad(&grads).expect("dW"))
+            .collect();
+        (x.grad(&grads).expect("dx"), dw)
+    };
+    let (dx, dw) = grads_of(true);
+    let (want_dx, want_dw) = grads_of(false);
+    let err = worst(dx, want_dx);
+    assert!(err < 1e-3, "dx: {err}");
+    for (i, (got, want)) in dw.into_iter().zip(want_dw).enumerate() {
+        let err = worst(got, want);
+        assert!(err < 1e-3, "weight {i}: {err}");
+    }
+}
