@@ -125,9 +125,11 @@ pub(crate) fn supported(conv: &Conv2d) -> Option<(usize, usize)> {
 /// Whether [`conv2d`] runs on the project's kernels on `device`: flex (with autodiff too, when
 /// this build has the `autodiff` feature) on a CPU with AVX-512.
 pub fn uses_project_kernels(device: &Device) -> bool {
-    if !zm_sgemm::avx512_available() {
-        return false;
-    }
+    zm_sgemm::avx512_available() && is_flex(device)
+}
+
+/// Whether `device` is flex, or autodiff over flex when this build has the `autodiff` feature.
+pub fn is_flex(device: &Device) -> bool {
     match device.as_dispatch() {
         DispatchDevice::Flex(_) => true,
         #[cfg(feature = "autodiff")]

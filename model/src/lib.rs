@@ -6,6 +6,7 @@ pub mod act;
 mod channels_last;
 pub mod checkpoint;
 pub mod diffusion;
+pub mod dropout;
 pub mod fast_block;
 pub mod fast_conv;
 pub mod lerobot;

@@ -101,7 +101,7 @@ impl MultiHeadAttention {
             Some(mask) => scores.mask_fill(mask, f32::NEG_INFINITY),
             None => scores,
         };
-        self.dropout.forward(softmax(scores, 3)).matmul(v)
+        crate::dropout::dropout(&self.dropout, softmax(scores, 3)).matmul(v)
     }
 }
 

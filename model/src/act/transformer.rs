@@ -52,7 +52,8 @@ impl FeedForward {
             FeedForwardActivation::Relu => relu(h),
             FeedForwardActivation::Gelu => gelu(h),
         };
-        self.linear2.forward(self.dropout.forward(h))
+        self.linear2
+            .forward(crate::dropout::dropout(&self.dropout, h))
     }
 }
 
@@ -118,13 +119,15 @@ impl EncoderLayer {
                 .dropout1
                 .forward(self.self_attn.forward(qk.clone(), qk, h, mask));
             let h = self.norm2.forward(x.clone());
-            x + self.dropout2.forward(self.ff.forward(h))
+            x + crate::dropout::dropout(&self.dropout2, self.ff.forward(h))
         } else {
             let qk = with_pos(x.clone(), pos);
             let att = self.self_attn.forward(qk.clone(), qk, x.clone(), mask);
-            let x = self.norm1.forward(x + self.dropout1.forward(att));
+            let x = self
+                .norm1
+                .forward(x + crate::dropout::dropout(&self.dropout1, att));
             self.norm2
-                .forward(x.clone() + self.dropout2.forward(self.ff.forward(x)))
+                .forward(x.clone() + crate::dropout::dropout(&self.dropout2, self.ff.forward(x)))
         }
     }
 }
@@ -244,7 +247,8 @@ impl DecoderLayer {
             self.self_attn.forward(qk.clone(), qk, h, None)
         };
         if self.pre_norm {
-            let x = x.clone() + self.dropout1.forward(self_att(self.norm1.forward(x)));
+            let x = x.clone()
+                + crate::dropout::dropout(&self.dropout1, self_att(self.norm1.forward(x)));
             let x = x.clone()
                 + self
                     .dropout2
@@ -256,12 +260,12 @@ impl DecoderLayer {
         } else {
             let x = self
                 .norm1
-                .forward(x.clone() + self.dropout1.forward(self_att(x)));
+                .forward(x.clone() + crate::dropout::dropout(&self.dropout1, self_att(x)));
             let x = self
                 .norm2
-                .forward(x.clone() + self.dropout2.forward(self.cross(x, ctx)));
+                .forward(x.clone() + crate::dropout::dropout(&self.dropout2, self.cross(x, ctx)));
             self.norm3
-                .forward(x.clone() + self.dropout3.forward(self.ff.forward(x)))
+                .forward(x.clone() + crate::dropout::dropout(&self.dropout3, self.ff.forward(x)))
         }
     }
 }
