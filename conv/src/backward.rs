@@ -175,12 +175,20 @@ pub fn weight_grad<D: Deref<Target = [f32]>>(
             })
             .collect()
     };
+    // One contiguous share of the blocks per thread, each summed into one accumulator and
+    // packed into one reused buffer (a fold per rayon split would allocate, zero and add up a
+    // `c_out × patch` accumulator per split).
+    let share = blocks
+        .len()
+        .div_ceil(rayon::current_num_threads().max(1))
+        .max(1);
     let sum = blocks
-        .par_iter()
-        .fold(
-            || vec![0.0f32; c_out * patch],
-            |mut acc, &(first_image, images, first, len)| {
-                let rhs = PackedRhs::from_rows(images * len, patch, |r, row| {
+        .par_chunks(share)
+        .map(|share| {
+            let mut acc = vec![0.0f32; c_out * patch];
+            let mut buffer = take(0);
+            for &(first_image, images, first, len) in share {
+                let rhs = PackedRhs::from_rows_in(buffer, images * len, patch, |r, row| {
                     let (img, pixel) = (first_image + r / len, first + r % len);
                     let (oy, ox) = (pixel / wo, pixel % wo);
                     for ky in 0..k {
@@ -211,16 +219,16 @@ pub fn weight_grad<D: Deref<Target = [f32]>>(
                     relu: false,
                 };
                 sgemm::gemm_on_this_thread(&lhs, &rhs, &mut acc, patch, accumulate);
-                acc
-            },
-        )
-        .reduce(
-            || vec![0.0f32; c_out * patch],
-            |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                a
-            },
-        );
+                buffer = rhs.into_buffer();
+            }
+            recycle(buffer);
+            acc
+        })
+        .reduce_with(|mut a, b| {
+            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+            a
+        })
+        .unwrap_or_else(|| vec![0.0f32; c_out * patch]);
     if let Some(p) = padded {
         recycle(p.data);
     }

@@ -81,12 +81,35 @@ impl PackedRhs {
     /// `None` without AVX-512. For rows gathered from several places (convolution patches):
     /// each row is assembled once, then copied into its panels in [`NR`]-wide slices.
     pub fn from_rows(k: usize, n: usize, fill: impl Fn(usize, &mut [f32])) -> Option<Self> {
+        Self::from_rows_in(Vec::new(), k, n, fill)
+    }
+
+    /// [`PackedRhs::from_rows`] into `buffer`'s allocation (grown when short; its old values
+    /// are overwritten), for products repacked block after block: no fresh, zeroed buffer
+    /// per block. [`PackedRhs::into_buffer`] gives it back.
+    pub fn from_rows_in(
+        mut data: Vec<f32>,
+        k: usize,
+        n: usize,
+        fill: impl Fn(usize, &mut [f32]),
+    ) -> Option<Self> {
         if !avx512_available() {
             return None;
         }
         let panels = n.div_ceil(NR);
-        let mut data = vec![0.0; panels * k * NR + LANES_PER_LINE];
+        let len = panels * k * NR + LANES_PER_LINE;
+        if data.len() < len {
+            data.resize(len, 0.0);
+        }
+        data.truncate(len);
         let start = data.as_ptr().align_offset(64).min(LANES_PER_LINE);
+        if n % NR != 0 {
+            // The last panel's columns past `n` only feed output columns that are never
+            // stored, but stay zero as in a fresh pack (stale NaNs would be harmless, not clean).
+            for p in 0..k {
+                data[start + ((panels - 1) * k + p) * NR..][n % NR..NR].fill(0.0);
+            }
+        }
         let mut row = vec![0.0; n];
         for p in 0..k {
             fill(p, &mut row);
@@ -95,6 +118,11 @@ impl PackedRhs {
             }
         }
         Some(Self { data, start, k, n })
+    }
+
+    /// The buffer, for [`PackedRhs::from_rows_in`].
+    pub fn into_buffer(self) -> Vec<f32> {
+        self.data
     }
 
     /// Rows of `B`.
@@ -642,6 +670,31 @@ mod tests {
             gemm(&lhs, &rhs.clone(), &mut got, n, Epilogue::default());
             assert!(worst(&got, &want) < 1e-4, "{m}x{k}x{n}");
         }
+    }
+
+    #[test]
+    fn repacking_into_a_used_buffer_leaves_nothing_stale() {
+        // A larger earlier pack leaves non-zero values where the ragged last panel's padding
+        // columns now lie; they must read as zeros.
+        let (m, k, n) = (9, 20, 70);
+        let (a, b) = (values(m * k, 3), values(k * n, 4));
+        let Some(big) = PackedRhs::new(&values(40 * 128, 9), 40, 128) else {
+            return;
+        };
+        let rhs = PackedRhs::from_rows_in(big.into_buffer(), k, n, |p, row| {
+            row.copy_from_slice(&b[p * n..(p + 1) * n])
+        })
+        .expect("AVX-512 was found above");
+        let mut got = vec![0.0; m * n];
+        let offsets = Lhs::dense_offsets(m, k);
+        let lhs = Lhs {
+            data: &a,
+            row_offsets: &offsets,
+            runs: &ONE_RUN,
+            run_len: k,
+        };
+        gemm(&lhs, &rhs, &mut got, n, Epilogue::default());
+        assert!(worst(&got, &naive(&a, &b, m, k, n)) < 1e-4);
     }
 
     #[test]
