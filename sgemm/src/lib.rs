@@ -103,7 +103,7 @@ impl PackedRhs {
         }
         data.truncate(len);
         let start = data.as_ptr().align_offset(64).min(LANES_PER_LINE);
-        if n % NR != 0 {
+        if !n.is_multiple_of(NR) {
             // The last panel's columns past `n` only feed output columns that are never
             // stored, but stay zero as in a fresh pack (stale NaNs would be harmless, not clean).
             for p in 0..k {
