@@ -137,6 +137,29 @@ fn input_grad_by_scatter(
     Some(dx)
 }
 
+/// `dW` `[c_out, c_in, k, k]` of `conv(x, W)` from `x` `[n, h, w, c_in]` and the channels-last
+/// output gradient `dy` `[n, ho, wo, c_out]`: by Winograd for 3×3 stride-1 padding-1 layers
+/// ([`crate::winograd_grad`], 2.25× fewer multiply-adds), else [`weight_grad`] on `dy`
+/// transposed.
+pub fn weight_grad_nhwc<D: Deref<Target = [f32]>, E: Deref<Target = [f32]>>(
+    x: &Nhwc<D>,
+    dy: &Nhwc<E>,
+    geometry: Geometry,
+) -> Option<Vec<f32>> {
+    let winograd = Geometry {
+        k: 3,
+        stride: 1,
+        pad: 1,
+    };
+    if geometry == winograd {
+        return crate::winograd_grad::weight_grad_3x3(&x.view(), &dy.view());
+    }
+    let dy_nchw = dy.to_nchw();
+    let grad = weight_grad(x, &dy_nchw, dy.c, geometry);
+    recycle(dy_nchw);
+    grad
+}
+
 /// `dW` `[c_out, c_in, k, k]` of `conv(x, W)` from `x` `[n, h, w, c_in]` and the channels-first
 /// output gradient `dy_nchw` `[n, c_out, ho, wo]`.
 pub fn weight_grad<D: Deref<Target = [f32]>>(

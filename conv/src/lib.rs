@@ -16,6 +16,7 @@ pub mod conv;
 mod max_pool;
 mod nhwc;
 pub mod winograd;
+pub mod winograd_grad;
 
 pub use buffers::{recycle, take};
 pub use conv::{Conv, Geometry};

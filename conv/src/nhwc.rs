@@ -86,36 +86,113 @@ pub(crate) fn transposed(src: &[f32], rows: usize, cols: usize) -> Vec<f32> {
 /// Transpose every image of `src` (`rows × cols` each, row-major) into `dst` (`cols × rows`),
 /// one image per task, in 8×8 tiles held in registers so that both sides move whole rows of
 /// the tile (a plain strided copy was a tenth of the ResNet forward).
-fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
-    const T: usize = 8;
+pub(crate) fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: usize) {
     let per_image = rows * cols;
     if per_image == 0 {
         return;
     }
+    assert_eq!(src.len(), dst.len(), "transpose sizes");
     dst.par_chunks_mut(per_image)
         .zip(src.par_chunks(per_image))
-        .for_each(|(out, image)| {
-            let (full_rows, full_cols) = (rows / T * T, cols / T * T);
-            for r0 in (0..full_rows).step_by(T) {
-                for c0 in (0..full_cols).step_by(T) {
-                    let mut tile = [[0.0f32; T]; T];
-                    for (i, line) in tile.iter_mut().enumerate() {
-                        line.copy_from_slice(&image[(r0 + i) * cols + c0..][..T]);
-                    }
-                    for j in 0..T {
-                        let column: [f32; T] = std::array::from_fn(|i| tile[i][j]);
-                        out[(c0 + j) * rows + r0..][..T].copy_from_slice(&column);
-                    }
+        .for_each(|(out, image)| transpose_image(image, out, rows, cols));
+}
+
+/// Side of the register tiles.
+const T: usize = 8;
+
+fn transpose_image(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
+    assert!(
+        image.len() >= rows * cols && out.len() >= rows * cols,
+        "image sizes"
+    );
+    let (full_rows, full_cols) = (rows / T * T, cols / T * T);
+    #[cfg(target_arch = "x86_64")]
+    let done = if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: AVX is present, and every tile read and written lies inside the first
+        // `rows × cols` values of `image` and `out` (asserted above).
+        unsafe { full_tiles_avx(image, out, rows, cols) };
+        true
+    } else {
+        false
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = false;
+    if !done {
+        for r0 in (0..full_rows).step_by(T) {
+            for c0 in (0..full_cols).step_by(T) {
+                let mut tile = [[0.0f32; T]; T];
+                for (i, line) in tile.iter_mut().enumerate() {
+                    line.copy_from_slice(&image[(r0 + i) * cols + c0..][..T]);
+                }
+                for j in 0..T {
+                    let column: [f32; T] = std::array::from_fn(|i| tile[i][j]);
+                    out[(c0 + j) * rows + r0..][..T].copy_from_slice(&column);
                 }
             }
-            // The ragged right and bottom edges, one value at a time.
-            for r in 0..rows {
-                let from = if r < full_rows { full_cols } else { 0 };
-                for c in from..cols {
-                    out[c * rows + r] = image[r * cols + c];
-                }
+        }
+    }
+    // The ragged right and bottom edges, one value at a time.
+    for r in 0..rows {
+        let from = if r < full_rows { full_cols } else { 0 };
+        for c in from..cols {
+            out[c * rows + r] = image[r * cols + c];
+        }
+    }
+}
+
+/// The whole 8×8 tiles of [`transpose_image`] by AVX shuffles: eight row loads, three rounds
+/// of eight shuffles, eight row stores per tile.
+///
+/// # Safety
+/// The CPU has AVX, and `image` and `out` hold at least `rows × cols` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn full_tiles_avx(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
+    use std::arch::x86_64::*;
+    let (src, dst) = (image.as_ptr(), out.as_mut_ptr());
+    let (full_rows, full_cols) = (rows / T * T, cols / T * T);
+    // The shorter side goes in the inner loop, so that the lines it touches on both sides
+    // (the short side's length of them) stay in L1 and are filled whole before they leave.
+    let rows_inner = rows < cols;
+    let (outer, inner) = if rows_inner {
+        (full_cols, full_rows)
+    } else {
+        (full_rows, full_cols)
+    };
+    for o in (0..outer).step_by(T) {
+        for i in (0..inner).step_by(T) {
+            let (r0, c0) = if rows_inner { (i, o) } else { (o, i) };
+            // SAFETY (all loads and stores): rows r0..r0+8 < rows and columns c0..c0+8 < cols
+            // of a `rows × cols` source, and the transposed positions of a `cols × rows` output.
+            unsafe {
+                let row = |i: usize| _mm256_loadu_ps(src.add((r0 + i) * cols + c0));
+                let (a0, a1, a2, a3) = (row(0), row(1), row(2), row(3));
+                let (a4, a5, a6, a7) = (row(4), row(5), row(6), row(7));
+                let (b0, b1) = (_mm256_unpacklo_ps(a0, a1), _mm256_unpackhi_ps(a0, a1));
+                let (b2, b3) = (_mm256_unpacklo_ps(a2, a3), _mm256_unpackhi_ps(a2, a3));
+                let (b4, b5) = (_mm256_unpacklo_ps(a4, a5), _mm256_unpackhi_ps(a4, a5));
+                let (b6, b7) = (_mm256_unpacklo_ps(a6, a7), _mm256_unpackhi_ps(a6, a7));
+                let c0v = _mm256_shuffle_ps::<0x44>(b0, b2);
+                let c1v = _mm256_shuffle_ps::<0xEE>(b0, b2);
+                let c2v = _mm256_shuffle_ps::<0x44>(b1, b3);
+                let c3v = _mm256_shuffle_ps::<0xEE>(b1, b3);
+                let c4v = _mm256_shuffle_ps::<0x44>(b4, b6);
+                let c5v = _mm256_shuffle_ps::<0xEE>(b4, b6);
+                let c6v = _mm256_shuffle_ps::<0x44>(b5, b7);
+                let c7v = _mm256_shuffle_ps::<0xEE>(b5, b7);
+                let store =
+                    |j: usize, v: __m256| _mm256_storeu_ps(dst.add((c0 + j) * rows + r0), v);
+                store(0, _mm256_permute2f128_ps::<0x20>(c0v, c4v));
+                store(1, _mm256_permute2f128_ps::<0x20>(c1v, c5v));
+                store(2, _mm256_permute2f128_ps::<0x20>(c2v, c6v));
+                store(3, _mm256_permute2f128_ps::<0x20>(c3v, c7v));
+                store(4, _mm256_permute2f128_ps::<0x31>(c0v, c4v));
+                store(5, _mm256_permute2f128_ps::<0x31>(c1v, c5v));
+                store(6, _mm256_permute2f128_ps::<0x31>(c2v, c6v));
+                store(7, _mm256_permute2f128_ps::<0x31>(c3v, c7v));
             }
-        });
+        }
+    }
 }
 
 /// `x` with `p` zero cells around every image (`None` when `p` is 0).
@@ -146,4 +223,29 @@ pub(crate) fn pad(x: &NhwcView<'_>, p: usize) -> Option<Nhwc> {
         w: wp,
         c,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transposes_ragged_images_exactly() {
+        for &(n, rows, cols) in &[(1, 1, 1), (2, 8, 8), (3, 17, 9), (2, 5, 70), (1, 64, 24)] {
+            let src: Vec<f32> = (0..n * rows * cols).map(|i| i as f32).collect();
+            let mut dst = vec![f32::NAN; src.len()];
+            transpose_images(&src, &mut dst, rows, cols);
+            for img in 0..n {
+                for r in 0..rows {
+                    for c in 0..cols {
+                        let (at, from) = (
+                            img * rows * cols + c * rows + r,
+                            img * rows * cols + r * cols + c,
+                        );
+                        assert_eq!(dst[at], src[from], "{n}×{rows}×{cols} at {img},{r},{c}");
+                    }
+                }
+            }
+        }
+    }
 }

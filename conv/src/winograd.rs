@@ -17,7 +17,7 @@ use crate::buffers::{recycle, take};
 use crate::nhwc::{Nhwc, NhwcView};
 
 /// Transformed tile positions.
-const XI: usize = 16;
+pub(crate) const XI: usize = 16;
 /// Bytes a block's transformed tiles should take (within L2 beside the filters' panels).
 const BLOCK_BYTES: usize = 1 << 20;
 
@@ -104,7 +104,7 @@ impl WinogradConv {
             .for_each(|block| {
                 let first = block * per_block;
                 let range = first..(first + per_block).min(tiles);
-                let transformed = self.input_transform(x, range.clone(), (th, tw));
+                let transformed = input_transform(x, range.clone(), (th, tw));
                 let products = self.products(&transformed, range.len());
                 // SAFETY: every output pixel belongs to exactly one tile and every tile to one
                 // block, so the blocks write disjoint pixels of `out`, which outlives them.
@@ -121,51 +121,6 @@ impl WinogradConv {
             w: x.w,
             c: self.c_out,
         }
-    }
-
-    /// `V[ξ][t][c] = (Bᵀ·d·B)` of every tile `t` in `tiles`, where `d` is the tile's 4×4 input
-    /// window (zero outside the image) and Bᵀ = [[1, 0, -1, 0], [0, 1, 1, 0], [0, -1, 1, 0],
-    /// [0, 1, 0, -1]].
-    fn input_transform(
-        &self,
-        x: &NhwcView<'_>,
-        tiles: std::ops::Range<usize>,
-        (th, tw): (usize, usize),
-    ) -> Vec<f32> {
-        let (c, count) = (x.c, tiles.len());
-        // Every value is written below.
-        let mut v = take(XI * count * c);
-        let zeros = vec![0.0f32; c];
-        let mut rows = vec![0.0f32; 16 * c];
-        for (t, tile) in tiles.enumerate() {
-            let (img, ty, tx) = (tile / (th * tw), tile / tw % th, tile % tw);
-            let cell = |dy: usize, dx: usize| -> &[f32] {
-                let (y, xx) = ((2 * ty + dy) as isize - 1, (2 * tx + dx) as isize - 1);
-                if y < 0 || xx < 0 || y >= x.h as isize || xx >= x.w as isize {
-                    &zeros
-                } else {
-                    let at = ((img * x.h + y as usize) * x.w + xx as usize) * c;
-                    &x.data[at..at + c]
-                }
-            };
-            // Bᵀ·d: row i of the result, column dx, at rows[(4·i + dx)·c ..].
-            for dx in 0..4 {
-                let d = [cell(0, dx), cell(1, dx), cell(2, dx), cell(3, dx)];
-                let row = |i: usize| (4 * i + dx) * c..(4 * i + dx + 1) * c;
-                bt_row(&mut rows, row, d);
-            }
-            // (Bᵀ·d)·B: the same combination across the columns.
-            for i in 0..4 {
-                let r = &rows[i * 4 * c..(i + 1) * 4 * c];
-                let d = [&r[..c], &r[c..2 * c], &r[2 * c..3 * c], &r[3 * c..]];
-                let slot = |j: usize| {
-                    let at = ((i * 4 + j) * count + t) * c;
-                    at..at + c
-                };
-                bt_row(&mut v, slot, d);
-            }
-        }
-        v
     }
 
     /// `M[ξ] = V[ξ]·U[ξ]`, `[16][count][c_out]`.
@@ -255,6 +210,50 @@ impl WinogradConv {
             }
         }
     }
+}
+
+/// `V[ξ][t][c] = (Bᵀ·d·B)` of every tile `t` in `tiles`, where `d` is the tile's 4×4 input
+/// window (zero outside the image) and Bᵀ = [[1, 0, -1, 0], [0, 1, 1, 0], [0, -1, 1, 0],
+/// [0, 1, 0, -1]].
+pub(crate) fn input_transform(
+    x: &NhwcView<'_>,
+    tiles: std::ops::Range<usize>,
+    (th, tw): (usize, usize),
+) -> Vec<f32> {
+    let (c, count) = (x.c, tiles.len());
+    // Every value is written below.
+    let mut v = take(XI * count * c);
+    let zeros = vec![0.0f32; c];
+    let mut rows = vec![0.0f32; 16 * c];
+    for (t, tile) in tiles.enumerate() {
+        let (img, ty, tx) = (tile / (th * tw), tile / tw % th, tile % tw);
+        let cell = |dy: usize, dx: usize| -> &[f32] {
+            let (y, xx) = ((2 * ty + dy) as isize - 1, (2 * tx + dx) as isize - 1);
+            if y < 0 || xx < 0 || y >= x.h as isize || xx >= x.w as isize {
+                &zeros
+            } else {
+                let at = ((img * x.h + y as usize) * x.w + xx as usize) * c;
+                &x.data[at..at + c]
+            }
+        };
+        // Bᵀ·d: row i of the result, column dx, at rows[(4·i + dx)·c ..].
+        for dx in 0..4 {
+            let d = [cell(0, dx), cell(1, dx), cell(2, dx), cell(3, dx)];
+            let row = |i: usize| (4 * i + dx) * c..(4 * i + dx + 1) * c;
+            bt_row(&mut rows, row, d);
+        }
+        // (Bᵀ·d)·B: the same combination across the columns.
+        for i in 0..4 {
+            let r = &rows[i * 4 * c..(i + 1) * 4 * c];
+            let d = [&r[..c], &r[c..2 * c], &r[2 * c..3 * c], &r[3 * c..]];
+            let slot = |j: usize| {
+                let at = ((i * 4 + j) * count + t) * c;
+                at..at + c
+            };
+            bt_row(&mut v, slot, d);
+        }
+    }
+    v
 }
 
 /// One row of `Bᵀ·d` (or of `(Bᵀ·d)·B`) for every channel: output `i` of the four inputs

@@ -216,7 +216,7 @@ mod backward {
     use burn::backend::autodiff::grads::Gradients;
     use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
     use zm_conv::backward::{
-        add_in_place, bias_grad, input_grad, relu_grad, relu_grad_in_place, weight_grad,
+        add_in_place, bias_grad, input_grad, relu_grad, relu_grad_in_place, weight_grad_nhwc,
     };
 
     use super::*;
@@ -363,7 +363,6 @@ mod backward {
         let g = y.with_data(relu_grad(&dy.data, &y.data));
         release(dy);
         let mut out: [Option<FlexTensor>; 7] = Default::default();
-        let g_nchw = g.to_nchw();
         let w_of = |t: &FlexTensor| contiguous_f32::<4>(t).expect(ACCEPTED);
         let (w1_dims, w1) = w_of(weights.conv1.0);
         let (w2_dims, w2) = w_of(weights.conv2.0);
@@ -371,7 +370,7 @@ mod backward {
             out[4] = Some(bias_tensor(bias_grad(&g)));
         }
         if wanted(3) {
-            let dw = weight_grad(&hidden, &g_nchw, w2_dims[0], weights.conv2_geometry());
+            let dw = weight_grad_nhwc(&hidden, &g, weights.conv2_geometry());
             out[3] = Some(f32_tensor(dw.expect(ACCEPTED), w2_dims));
         }
         let mut dx_skip = None;
@@ -381,14 +380,13 @@ mod backward {
                 out[6] = Some(bias_tensor(bias_grad(&g)));
             }
             if wanted(5) {
-                let dw = weight_grad(&x, &g_nchw, wd_dims[0], weights.down_geometry());
+                let dw = weight_grad_nhwc(&x, &g, weights.down_geometry());
                 out[5] = Some(f32_tensor(dw.expect(ACCEPTED), wd_dims));
             }
             if wanted(0) {
                 dx_skip = input_grad(values(&wd), x.c, weights.down_geometry(), &g, (x.h, x.w));
             }
         }
-        recycle(g_nchw);
         if wanted(0) || wanted(1) || wanted(2) {
             // Through conv2 and the hidden ReLU.
             let mut gh = input_grad(
@@ -404,9 +402,7 @@ mod backward {
                 out[2] = Some(bias_tensor(bias_grad(&gh)));
             }
             if wanted(1) {
-                let gh_nchw = gh.to_nchw();
-                let dw = weight_grad(&x, &gh_nchw, w1_dims[0], weights.conv1_geometry());
-                recycle(gh_nchw);
+                let dw = weight_grad_nhwc(&x, &gh, weights.conv1_geometry());
                 out[1] = Some(f32_tensor(dw.expect(ACCEPTED), w1_dims));
             }
             if wanted(0) {

@@ -315,9 +315,7 @@ mod backward {
             None
         };
         let dw = if want_dw {
-            let dy_nchw = dy.to_nchw();
-            let dw = zm_conv::backward::weight_grad(&x, &dy_nchw, c_out, geometry)?;
-            recycle(dy_nchw);
+            let dw = zm_conv::backward::weight_grad_nhwc(&x, &dy, geometry)?;
             Some(f32_tensor(dw, [c_out, c_in, k, k]))
         } else {
             None
