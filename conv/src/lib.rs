@@ -20,5 +20,5 @@ pub mod winograd_grad;
 
 pub use buffers::{recycle, take};
 pub use conv::{Conv, Geometry};
-pub use max_pool::max_pool_3x3_s2;
+pub use max_pool::{max_pool_3x3_s2, max_pool_3x3_s2_grad};
 pub use nhwc::{Nhwc, NhwcView};

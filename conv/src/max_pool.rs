@@ -1,4 +1,4 @@
-//! ResNet's stem max-pool on channels-last activations.
+//! ResNet's stem max-pool on channels-last activations, and its gradient.
 
 use rayon::prelude::*;
 
@@ -42,5 +42,111 @@ pub fn max_pool_3x3_s2<D: std::ops::Deref<Target = [f32]>>(x: &Nhwc<D>) -> Nhwc 
         h: ho,
         w: wo,
         c,
+    }
+}
+
+/// The gradient of [`max_pool_3x3_s2`]: each output's gradient goes to the first cell of its
+/// window (row by row) that holds the window's maximum, `x` being the pool's input and `y` its
+/// output.
+pub fn max_pool_3x3_s2_grad<D, E, G>(x: &Nhwc<D>, y: &Nhwc<E>, dy: &Nhwc<G>) -> Nhwc
+where
+    D: std::ops::Deref<Target = [f32]>,
+    E: std::ops::Deref<Target = [f32]>,
+    G: std::ops::Deref<Target = [f32]>,
+{
+    let (x, y, dy) = (&x.view(), &y.view(), &dy.view());
+    let pooled = |side: usize| (side + 2 - 3) / 2 + 1;
+    assert_eq!(
+        (y.n, y.h, y.w, y.c),
+        (x.n, pooled(x.h), pooled(x.w), x.c),
+        "pool input and output sizes"
+    );
+    assert_eq!(
+        y.data.len(),
+        dy.data.len(),
+        "pool output and gradient sizes"
+    );
+    let c = x.c;
+    let mut dx = take(x.data.len());
+    // One image per task: windows overlap across output rows, never across images.
+    dx.par_chunks_mut(x.h * x.w * c)
+        .enumerate()
+        .for_each(|(img, dst)| {
+            dst.fill(0.0);
+            let image = &x.data[img * x.h * x.w * c..][..x.h * x.w * c];
+            for oy in 0..y.h {
+                for ox in 0..y.w {
+                    let at = ((img * y.h + oy) * y.w + ox) * c;
+                    let (max, grad) = (&y.data[at..at + c], &dy.data[at..at + c]);
+                    for ch in 0..c {
+                        if let Some(cell) = first_max(image, (x.h, x.w, c), (oy, ox, ch), max[ch]) {
+                            dst[cell] += grad[ch];
+                        }
+                    }
+                }
+            }
+        });
+    x.with_data(dx)
+}
+
+/// The index of the first cell of output `(oy, ox)`'s window in channel `ch` that equals `max`.
+fn first_max(
+    image: &[f32],
+    (h, w, c): (usize, usize, usize),
+    (oy, ox, ch): (usize, usize, usize),
+    max: f32,
+) -> Option<usize> {
+    for ky in 0..3 {
+        let Some(iy) = (2 * oy + ky).checked_sub(1).filter(|&y| y < h) else {
+            continue;
+        };
+        for kx in 0..3 {
+            let Some(ix) = (2 * ox + kx).checked_sub(1).filter(|&x| x < w) else {
+                continue;
+            };
+            let cell = (iy * w + ix) * c + ch;
+            if image[cell] == max {
+                return Some(cell);
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gradient_goes_to_each_window_maximum() {
+        let (n, h, w, c) = (2, 7, 6, 3);
+        // Distinct values, so every window has one maximum.
+        let data: Vec<f32> = (0..n * h * w * c)
+            .map(|i| ((i * 7919) % 1009) as f32)
+            .collect();
+        let x = Nhwc { data, n, h, w, c };
+        let y = max_pool_3x3_s2(&x);
+        let dy = y.with_data(
+            (0..y.data.len())
+                .map(|i| 1.0 + i as f32)
+                .collect::<Vec<_>>(),
+        );
+        let dx = max_pool_3x3_s2_grad(&x, &y, &dy);
+        // Σ dx·x = Σ dy·y when each gradient lands on its window's maximum.
+        let lhs: f64 = dx
+            .data
+            .iter()
+            .zip(&x.data)
+            .map(|(a, b)| f64::from(a * b))
+            .sum();
+        let rhs: f64 = dy
+            .data
+            .iter()
+            .zip(&y.data)
+            .map(|(a, b)| f64::from(a * b))
+            .sum();
+        assert_eq!(lhs, rhs);
+        let total: f32 = dy.data.iter().sum();
+        assert_eq!(dx.data.iter().sum::<f32>(), total);
     }
 }

@@ -172,7 +172,10 @@ impl BlockWeights<'_> {
 }
 
 /// The convolution of a `[c_out, c_in, k, k]` weight and its bias, or `None` for other dtypes.
-fn conv_of((weight, bias): (&FlexTensor, &FlexTensor), geometry: Geometry) -> Option<Conv> {
+pub(crate) fn conv_of(
+    (weight, bias): (&FlexTensor, &FlexTensor),
+    geometry: Geometry,
+) -> Option<Conv> {
     let ([c_out, c_in, k, _], weight) = contiguous_f32(weight)?;
     let ([_], bias) = contiguous_f32::<1>(bias)?;
     let rows = Conv::weight_rows(weight.as_slice::<f32>()?, c_out, c_in, k, None);

@@ -9,6 +9,7 @@ pub mod diffusion;
 pub mod dropout;
 pub mod fast_block;
 pub mod fast_conv;
+pub mod fast_stem;
 pub mod lerobot;
 pub mod parity;
 pub mod resnet;

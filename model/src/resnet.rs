@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::fast_block::{self, Folded};
 use crate::fast_conv::{self, conv2d, conv2d_affine, uses_project_kernels};
+use crate::fast_stem;
 
 /// Epsilon of every norm in the trunk (torchvision and LeRobot both use 1e-5).
 pub const NORM_EPS: f64 = 1e-5;
@@ -135,12 +136,52 @@ pub struct ResNet18 {
 impl ResNet18 {
     /// `[B, 3, H, W]` normalized images → layer4 features `[B, 512, ⌈H/32⌉, ⌈W/32⌉]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<4> {
-        let x = relu(self.bn1.after(&self.conv1, images));
-        let x = self.maxpool.forward(x);
+        let x = match self.folded_stem(&images) {
+            Some((folded, stride, pad)) => fast_stem::stem(images, folded, stride, pad),
+            None => self
+                .maxpool
+                .forward(relu(self.bn1.after(&self.conv1, images))),
+        };
         [&self.layer1, &self.layer2, &self.layer3, &self.layer4]
             .into_iter()
             .flatten()
             .fold(x, |x, block| block.forward(x))
+    }
+
+    /// `maxpool(relu(bn1(conv1(images))))`, as one op when it can ([`fast_stem`]).
+    pub fn stem(&self, images: Tensor<4>) -> Tensor<4> {
+        match self.folded_stem(&images) {
+            Some((folded, stride, pad)) => fast_stem::stem(images, folded, stride, pad),
+            None => self.stem_by_layers(images),
+        }
+    }
+
+    /// The stem layer by layer, on any device and norm.
+    pub fn stem_by_layers(&self, images: Tensor<4>) -> Tensor<4> {
+        self.maxpool
+            .forward(relu(self.bn1.after(&self.conv1, images)))
+    }
+
+    /// The folded stem convolution with its stride and padding, when the stem runs as one op
+    /// on the project's kernels ([`fast_stem`]: a frozen batch norm, ResNet's 3×3 stride-2
+    /// padding-1 max-pool, flex with AVX-512).
+    fn folded_stem(&self, images: &Tensor<4>) -> Option<(Folded, usize, usize)> {
+        let Norm2d::Frozen(bn) = &self.bn1 else {
+            return None;
+        };
+        let pool = &self.maxpool;
+        let resnet_pool = pool.kernel_size == [3, 3]
+            && pool.stride == [2, 2]
+            && pool.dilation == [1, 1]
+            && !pool.ceil_mode
+            && matches!(pool.padding, PaddingConfig2d::Explicit(1, 1, 1, 1));
+        if !resnet_pool || !uses_project_kernels(&images.device()) {
+            return None;
+        }
+        let (stride, pad) = fast_conv::supported(&self.conv1)?;
+        let (scale, shift) = bn.folded();
+        let folded = fast_conv::folded(&self.conv1, scale, shift);
+        fast_stem::accepts(images, &folded).then_some((folded, stride, pad))
     }
 }
 

@@ -106,3 +106,63 @@ fn the_gradients_match_the_layers() {
         assert!(err < 1e-3, "weight {i}: {err}");
     }
 }
+
+/// A trunk whose stem norm is not the identity.
+fn trunk(device: &Device) -> zm_model::resnet::ResNet18 {
+    let mut net = zm_model::resnet::ResNetConfig::new(NormKind::FrozenBatchNorm).init(device);
+    let Norm2d::Frozen(bn) = &mut net.bn1 else {
+        unreachable!("frozen batch norms were asked for")
+    };
+    let ramp = |from: f32, step: f32| {
+        let values: Vec<f32> = (0..64).map(|c| from + step * (c % 7) as f32).collect();
+        Param::from_tensor(Tensor::<1>::from_floats(values.as_slice(), device))
+            .set_require_grad(false)
+    };
+    bn.weight = ramp(0.6, 0.1);
+    bn.bias = ramp(-0.3, 0.1);
+    bn.running_mean = ramp(0.1, -0.03);
+    bn.running_var = ramp(0.5, 0.2);
+    net
+}
+
+#[test]
+fn the_stem_matches_its_layers() {
+    let device = Device::flex();
+    if !fast_conv::uses_project_kernels(&device) {
+        eprintln!("skipped: no AVX-512 here, so the stem runs layer by layer");
+        return;
+    }
+    let net = trunk(&device);
+    let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
+    let (fused, layers) = (net.stem(x.clone()), net.stem_by_layers(x));
+    assert_eq!(fused.dims(), layers.dims());
+    let err = worst(fused, layers);
+    assert!(err < 1e-4, "{err}");
+}
+
+#[cfg(feature = "autodiff")]
+#[test]
+fn the_stem_gradients_match_its_layers() {
+    let device = Device::flex().autodiff();
+    if !fast_conv::uses_project_kernels(&device) {
+        eprintln!("skipped: no AVX-512 here, so the stem runs layer by layer");
+        return;
+    }
+    let net = trunk(&device);
+    let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
+    let grads_of = |fused: bool| {
+        let x = x.clone().detach().require_grad();
+        let y = if fused {
+            net.stem(x.clone())
+        } else {
+            net.stem_by_layers(x.clone())
+        };
+        let r = Tensor::<4>::ones(y.dims(), &device).cumsum(2) / 5.0;
+        let grads = (y * r).sum().backward();
+        let dw = net.conv1.weight.val().grad(&grads).expect("dW");
+        (x.grad(&grads).expect("dx"), dw)
+    };
+    let ((dx, dw), (want_dx, want_dw)) = (grads_of(true), grads_of(false));
+    let (ex, ew) = (worst(dx, want_dx), worst(dw, want_dw));
+    assert!(ex < 1e-3 && ew < 1e-3, "dx {ex}, dW {ew}");
+}
