@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use zm_sgemm::{self as sgemm, Epilogue, Lhs, PackedRhs, Run};
 
 use crate::buffers::{recycle, take};
-use crate::nhwc::{NhwcView, transpose_images};
+use crate::nhwc::NhwcView;
 use crate::winograd::{XI, input_transform};
 
 /// Bytes of one block's transformed input tiles.
@@ -74,46 +74,54 @@ fn output_grad_transform(
 ) -> Vec<f32> {
     let (c, count) = (dy.c, tiles.len());
     let zeros = vec![0.0f32; c];
-    // Tile-major first, `[ξ][t][c]`, then each ξ transposed to `[c][t]`.
-    let mut tile_major = take(XI * count * c);
+    let mut dm = take(XI * c * count);
+    // Tiles go in groups of 16 through a small `[ξ][c][16]` buffer (in cache), so that every
+    // channel's row of the output is written 16 tiles (a cache line) at a time.
+    let mut group = vec![0.0f32; XI * c * GROUP];
     let mut t_rows = vec![0.0f32; 8 * c];
-    for (t, tile) in tiles.enumerate() {
-        let (img, ty, tx) = (tile / (th * tw), tile / tw % th, tile % tw);
-        let pixel = |dy_: usize, dx_: usize| -> &[f32] {
-            let (y, xx) = (2 * ty + dy_, 2 * tx + dx_);
-            if y >= dy.h || xx >= dy.w {
-                &zeros
-            } else {
-                &dy.data[((img * dy.h + y) * dy.w + xx) * c..][..c]
+    let first = tiles.start;
+    for start in tiles.clone().step_by(GROUP) {
+        let len = GROUP.min(tiles.end - start);
+        for (slot, tile) in (start..start + len).enumerate() {
+            let (img, ty, tx) = (tile / (th * tw), tile / tw % th, tile % tw);
+            let pixel = |py: usize, px: usize| -> &[f32] {
+                let (y, xx) = (2 * ty + py, 2 * tx + px);
+                if y >= dy.h || xx >= dy.w {
+                    &zeros
+                } else {
+                    &dy.data[((img * dy.h + y) * dy.w + xx) * c..][..c]
+                }
+            };
+            // T = A·dY (4×2): rows dY₀, dY₀ + dY₁, dY₀ − dY₁, −dY₁; column b at t_rows[(2i + b)·c].
+            for b in 0..2 {
+                let (top, bottom) = (pixel(0, b), pixel(1, b));
+                for (i, combine) in A_ROWS.iter().enumerate() {
+                    let dst = &mut t_rows[(2 * i + b) * c..][..c];
+                    for ((d, &p), &q) in dst.iter_mut().zip(top).zip(bottom) {
+                        *d = combine[0] * p + combine[1] * q;
+                    }
+                }
             }
-        };
-        // T = A·dY (4×2): rows dY₀, dY₀ + dY₁, dY₀ − dY₁, −dY₁; column b at t_rows[(2i + b)·c].
-        for b in 0..2 {
-            let (top, bottom) = (pixel(0, b), pixel(1, b));
-            for (i, combine) in A_ROWS.iter().enumerate() {
-                let dst = &mut t_rows[(2 * i + b) * c..][..c];
-                for ((d, &p), &q) in dst.iter_mut().zip(top).zip(bottom) {
-                    *d = combine[0] * p + combine[1] * q;
+            // dM = T·Aᵀ: row i of T gives dM[i][j] = A[j]·T[i].
+            for i in 0..4 {
+                let (left, right) = (&t_rows[2 * i * c..][..c], &t_rows[(2 * i + 1) * c..][..c]);
+                for (j, combine) in A_ROWS.iter().enumerate() {
+                    let xi = i * 4 + j;
+                    for (ch, (&p, &q)) in left.iter().zip(right).enumerate() {
+                        group[(xi * c + ch) * GROUP + slot] = combine[0] * p + combine[1] * q;
+                    }
                 }
             }
         }
-        // dM = T·Aᵀ: row i of T gives dM[i][j] = A[j]·T[i].
-        for i in 0..4 {
-            let (left, right) = (&t_rows[2 * i * c..][..c], &t_rows[(2 * i + 1) * c..][..c]);
-            for (j, combine) in A_ROWS.iter().enumerate() {
-                let dst = &mut tile_major[((i * 4 + j) * count + t) * c..][..c];
-                for ((d, &p), &q) in dst.iter_mut().zip(left).zip(right) {
-                    *d = combine[0] * p + combine[1] * q;
-                }
-            }
+        for (row, values) in group.chunks_exact(GROUP).enumerate() {
+            dm[row * count + start - first..][..len].copy_from_slice(&values[..len]);
         }
     }
-    let mut channel_major = take(XI * count * c);
-    // Each ξ is one `count × c` "image" to transpose.
-    transpose_images(&tile_major, &mut channel_major, count, c);
-    recycle(tile_major);
-    channel_major
+    dm
 }
+
+/// Tiles per group in [`output_grad_transform`]: a cache line of f32.
+const GROUP: usize = 16;
 
 /// The rows of A (4×2).
 const A_ROWS: [[f32; 2]; 4] = [[1.0, 0.0], [1.0, 1.0], [1.0, -1.0], [0.0, -1.0]];
