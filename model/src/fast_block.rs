@@ -233,19 +233,8 @@ mod backward {
             conv2_weight: FloatTensor<Self>,
             conv2_bias: FloatTensor<Self>,
         ) -> FloatTensor<Self> {
-            let (x, x_node) = x.into_parts();
-            let (w1, w1_node) = conv1_weight.into_parts();
-            let (b1, b1_node) = conv1_bias.into_parts();
-            let (w2, w2_node) = conv2_weight.into_parts();
-            let (b2, b2_node) = conv2_bias.into_parts();
-            let inputs = Primitives {
-                x,
-                conv1: (w1, b1),
-                conv2: (w2, b2),
-                down: None,
-                stride: 1,
-            };
-            track::<C, 5>(inputs, [x_node, w1_node, b1_node, w2_node, b2_node])
+            let (inputs, nodes) = split([x, conv1_weight, conv1_bias, conv2_weight, conv2_bias]);
+            track::<C, 5>(inputs, nodes)
         }
 
         fn zm_basic_block_down(
@@ -258,23 +247,30 @@ mod backward {
             down_bias: FloatTensor<Self>,
             stride: usize,
         ) -> FloatTensor<Self> {
-            let (x, x_node) = x.into_parts();
-            let (w1, w1_node) = conv1_weight.into_parts();
-            let (b1, b1_node) = conv1_bias.into_parts();
-            let (w2, w2_node) = conv2_weight.into_parts();
-            let (b2, b2_node) = conv2_bias.into_parts();
+            let (inputs, [x, w1, b1, w2, b2]) =
+                split([x, conv1_weight, conv1_bias, conv2_weight, conv2_bias]);
             let (wd, wd_node) = down_weight.into_parts();
             let (bd, bd_node) = down_bias.into_parts();
             let inputs = Primitives {
-                x,
-                conv1: (w1, b1),
-                conv2: (w2, b2),
                 down: Some((wd, bd)),
                 stride,
+                ..inputs
             };
-            let nodes = [x_node, w1_node, b1_node, w2_node, b2_node, wd_node, bd_node];
-            track::<C, 7>(inputs, nodes)
+            track::<C, 7>(inputs, [x, w1, b1, w2, b2, wd_node, bd_node])
         }
+    }
+
+    /// The primitives and nodes of `[x, w1, b1, w2, b2]`, as an identity-skip block's inputs.
+    fn split(tensors: [FloatTensor<Autodiff<Flex>>; 5]) -> (Primitives, [NodeGuard; 5]) {
+        let [x, w1, b1, w2, b2] = tensors.map(|t| t.into_parts());
+        let inputs = Primitives {
+            x: x.0,
+            conv1: (w1.0, b1.0),
+            conv2: (w2.0, b2.0),
+            down: None,
+            stride: 1,
+        };
+        (inputs, [x.1, w1.1, b1.1, w2.1, b2.1])
     }
 
     /// The block's inputs on flex.
