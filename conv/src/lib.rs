@@ -4,8 +4,10 @@
 //! - [`Conv`]: the forward with a fused epilogue (bias, residual, ReLU); 3×3 stride-1 through
 //!   [`winograd`], others with patches read in place ([`conv`]).
 //! - [`backward`]: the input gradient (a convolution with the flipped kernel for stride 1, a
-//!   product and a scatter otherwise) and the weight gradient, on [`zm_sgemm`].
-//! - [`Nhwc`], [`max_pool_3x3_s2`], and the per-thread buffer pool ([`take`], [`recycle`]).
+//!   product and a scatter otherwise) and the weight gradient, on [`zm_sgemm`]; for 3×3
+//!   stride-1 layers by Winograd ([`winograd_grad`]); the bias and ReLU gradients.
+//! - [`Nhwc`] (owned) and [`NhwcView`] (borrowed), [`max_pool_3x3_s2`] and its gradient, and the
+//!   per-thread buffer pool ([`take`], [`recycle`]).
 //!
 //! Everything that needs [`zm_sgemm`] answers `None` (or falls back to the `gemm` crate) on CPUs
 //! without AVX-512.
