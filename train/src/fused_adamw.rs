@@ -66,18 +66,43 @@ impl FusedAdamWStep for Flex {
             .zip(m_out.par_chunks_mut(CHUNK))
             .zip(v_out.par_chunks_mut(CHUNK))
             .zip(g.par_chunks(CHUNK))
-            .for_each(|(((p, m), v), g)| {
-                for i in 0..p.len() {
-                    m[i] = m[i] * s.beta_1 + g[i] * (1.0 - s.beta_1);
-                    v[i] = v[i] * s.beta_2 + g[i] * g[i] * (1.0 - s.beta_2);
-                    let m_hat = m[i] / s.corrections[0];
-                    let v_hat = v[i] / s.corrections[1];
-                    let delta = m_hat / (v_hat.sqrt() + s.epsilon);
-                    let decayed = s.decay.map_or(p[i], |d| p[i] * d);
-                    p[i] = decayed - delta * s.lr;
-                }
-            });
+            .for_each(|(((p, m), v), g)| update(p, m, v, g, &s));
         (param, m, v)
+    }
+}
+
+/// One chunk of the step, vectorized with AVX-512 where the CPU has it. Each lane does the
+/// scalar loop's IEEE operations in the same order (no fused multiply-adds), so the result is
+/// the same bit for bit either way.
+fn update(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], s: &StepScalars) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, the only requirement of `update_avx512`.
+        unsafe { update_avx512(p, m, v, g, s) };
+        return;
+    }
+    update_lanes(p, m, v, g, s);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn update_avx512(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], s: &StepScalars) {
+    update_lanes(p, m, v, g, s);
+}
+
+/// The step on zipped slices: no index checks, so the compiler vectorizes it.
+#[inline(always)]
+fn update_lanes(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], s: &StepScalars) {
+    let decay = s.decay.unwrap_or(1.0);
+    let decays = s.decay.is_some();
+    for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+        *m = *m * s.beta_1 + g * (1.0 - s.beta_1);
+        *v = *v * s.beta_2 + g * g * (1.0 - s.beta_2);
+        let m_hat = *m / s.corrections[0];
+        let v_hat = *v / s.corrections[1];
+        let delta = m_hat / (v_hat.sqrt() + s.epsilon);
+        let decayed = if decays { *p * decay } else { *p };
+        *p = decayed - delta * s.lr;
     }
 }
 
@@ -190,11 +215,11 @@ mod tests {
     }
 
     fn start(device: &Device) -> Linear {
-        let mut layer: Linear = LinearConfig::new(7, 5).init(device);
-        let weight = Tensor::<1>::from_floats(&values(35, 1)[..], device).reshape([7, 5]);
+        let mut layer: Linear = LinearConfig::new(13, 21).init(device);
+        let weight = Tensor::<1>::from_floats(&values(273, 1)[..], device).reshape([13, 21]);
         layer.weight = Param::from_tensor(weight);
         layer.bias = Some(Param::from_tensor(Tensor::<1>::from_floats(
-            &values(5, 2)[..],
+            &values(21, 2)[..],
             device,
         )));
         layer
@@ -202,7 +227,7 @@ mod tests {
 
     fn run(mut optimizer: ModuleOptimizer, lr: f64, device: &Device) -> Vec<f32> {
         let mut layer = start(device);
-        let x = Tensor::<1>::from_floats(&values(28, 3)[..], device).reshape([4, 7]);
+        let x = Tensor::<1>::from_floats(&values(52, 3)[..], device).reshape([4, 13]);
         for _ in 0..4 {
             let loss = layer.forward(x.clone()).powi_scalar(2).sum();
             let grads = GradientsParams::from_grads(loss.backward(), &layer);
