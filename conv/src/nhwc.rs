@@ -140,15 +140,13 @@ fn transpose_image(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
     }
 }
 
-/// The whole 8×8 tiles of [`transpose_image`] by AVX shuffles: eight row loads, three rounds
-/// of eight shuffles, eight row stores per tile.
+/// The whole 8×8 tiles of [`transpose_image`], by [`tile_8x8`].
 ///
 /// # Safety
 /// The CPU has AVX, and `image` and `out` hold at least `rows × cols` values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn full_tiles_avx(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
-    use std::arch::x86_64::*;
     let (src, dst) = (image.as_ptr(), out.as_mut_ptr());
     let (full_rows, full_cols) = (rows / T * T, cols / T * T);
     // The shorter side goes in the inner loop, so that the lines it touches on both sides
@@ -162,34 +160,102 @@ unsafe fn full_tiles_avx(image: &[f32], out: &mut [f32], rows: usize, cols: usiz
     for o in (0..outer).step_by(T) {
         for i in (0..inner).step_by(T) {
             let (r0, c0) = if rows_inner { (i, o) } else { (o, i) };
-            // SAFETY (all loads and stores): rows r0..r0+8 < rows and columns c0..c0+8 < cols
-            // of a `rows × cols` source, and the transposed positions of a `cols × rows` output.
-            unsafe {
-                let row = |i: usize| _mm256_loadu_ps(src.add((r0 + i) * cols + c0));
-                let (a0, a1, a2, a3) = (row(0), row(1), row(2), row(3));
-                let (a4, a5, a6, a7) = (row(4), row(5), row(6), row(7));
-                let (b0, b1) = (_mm256_unpacklo_ps(a0, a1), _mm256_unpackhi_ps(a0, a1));
-                let (b2, b3) = (_mm256_unpacklo_ps(a2, a3), _mm256_unpackhi_ps(a2, a3));
-                let (b4, b5) = (_mm256_unpacklo_ps(a4, a5), _mm256_unpackhi_ps(a4, a5));
-                let (b6, b7) = (_mm256_unpacklo_ps(a6, a7), _mm256_unpackhi_ps(a6, a7));
-                let c0v = _mm256_shuffle_ps::<0x44>(b0, b2);
-                let c1v = _mm256_shuffle_ps::<0xEE>(b0, b2);
-                let c2v = _mm256_shuffle_ps::<0x44>(b1, b3);
-                let c3v = _mm256_shuffle_ps::<0xEE>(b1, b3);
-                let c4v = _mm256_shuffle_ps::<0x44>(b4, b6);
-                let c5v = _mm256_shuffle_ps::<0xEE>(b4, b6);
-                let c6v = _mm256_shuffle_ps::<0x44>(b5, b7);
-                let c7v = _mm256_shuffle_ps::<0xEE>(b5, b7);
-                let store =
-                    |j: usize, v: __m256| _mm256_storeu_ps(dst.add((c0 + j) * rows + r0), v);
-                store(0, _mm256_permute2f128_ps::<0x20>(c0v, c4v));
-                store(1, _mm256_permute2f128_ps::<0x20>(c1v, c5v));
-                store(2, _mm256_permute2f128_ps::<0x20>(c2v, c6v));
-                store(3, _mm256_permute2f128_ps::<0x20>(c3v, c7v));
-                store(4, _mm256_permute2f128_ps::<0x31>(c0v, c4v));
-                store(5, _mm256_permute2f128_ps::<0x31>(c1v, c5v));
-                store(6, _mm256_permute2f128_ps::<0x31>(c2v, c6v));
-                store(7, _mm256_permute2f128_ps::<0x31>(c3v, c7v));
+            // SAFETY: rows r0..r0+8 < rows and columns c0..c0+8 < cols of a `rows × cols`
+            // source, and their transposed places in a `cols × rows` output.
+            unsafe { tile_8x8(src.add(r0 * cols + c0), cols, dst.add(c0 * rows + r0), rows) };
+        }
+    }
+}
+
+/// `dst[j·dst_stride + i] = src[i·src_stride + j]` for `i, j < 8`, by AVX shuffles: eight row
+/// loads, three rounds of eight shuffles, eight row stores.
+///
+/// # Safety
+/// The CPU has AVX; the eight rows of eight values at `src` (`src_stride` apart) are readable
+/// and those at `dst` (`dst_stride` apart) writable, and the two do not overlap.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+pub(crate) unsafe fn tile_8x8(
+    src: *const f32,
+    src_stride: usize,
+    dst: *mut f32,
+    dst_stride: usize,
+) {
+    use std::arch::x86_64::*;
+    // SAFETY: every load and store is one of the eight rows the caller vouches for.
+    unsafe {
+        let row = |i: usize| _mm256_loadu_ps(src.add(i * src_stride));
+        let (a0, a1, a2, a3) = (row(0), row(1), row(2), row(3));
+        let (a4, a5, a6, a7) = (row(4), row(5), row(6), row(7));
+        let (b0, b1) = (_mm256_unpacklo_ps(a0, a1), _mm256_unpackhi_ps(a0, a1));
+        let (b2, b3) = (_mm256_unpacklo_ps(a2, a3), _mm256_unpackhi_ps(a2, a3));
+        let (b4, b5) = (_mm256_unpacklo_ps(a4, a5), _mm256_unpackhi_ps(a4, a5));
+        let (b6, b7) = (_mm256_unpacklo_ps(a6, a7), _mm256_unpackhi_ps(a6, a7));
+        let c0 = _mm256_shuffle_ps::<0x44>(b0, b2);
+        let c1 = _mm256_shuffle_ps::<0xEE>(b0, b2);
+        let c2 = _mm256_shuffle_ps::<0x44>(b1, b3);
+        let c3 = _mm256_shuffle_ps::<0xEE>(b1, b3);
+        let c4 = _mm256_shuffle_ps::<0x44>(b4, b6);
+        let c5 = _mm256_shuffle_ps::<0xEE>(b4, b6);
+        let c6 = _mm256_shuffle_ps::<0x44>(b5, b7);
+        let c7 = _mm256_shuffle_ps::<0xEE>(b5, b7);
+        let store = |j: usize, v: __m256| _mm256_storeu_ps(dst.add(j * dst_stride), v);
+        store(0, _mm256_permute2f128_ps::<0x20>(c0, c4));
+        store(1, _mm256_permute2f128_ps::<0x20>(c1, c5));
+        store(2, _mm256_permute2f128_ps::<0x20>(c2, c6));
+        store(3, _mm256_permute2f128_ps::<0x20>(c3, c7));
+        store(4, _mm256_permute2f128_ps::<0x31>(c0, c4));
+        store(5, _mm256_permute2f128_ps::<0x31>(c1, c5));
+        store(6, _mm256_permute2f128_ps::<0x31>(c2, c6));
+        store(7, _mm256_permute2f128_ps::<0x31>(c3, c7));
+    }
+}
+
+/// `dst[c·dst_stride + r] = src[r·cols + c]` for `r < rows`, `c < cols`: a `rows × cols` block
+/// transposed into rows `dst_stride` apart (8×8 AVX tiles where they fit, else one value at a
+/// time).
+pub(crate) fn transpose_block(
+    src: &[f32],
+    (rows, cols): (usize, usize),
+    dst: &mut [f32],
+    dst_stride: usize,
+) {
+    assert!(src.len() >= rows * cols, "source block size");
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    assert!(
+        dst.len() >= (cols - 1) * dst_stride + rows,
+        "destination block size"
+    );
+    let (full_rows, full_cols) = (rows / T * T, cols / T * T);
+    #[cfg(target_arch = "x86_64")]
+    let tiled = std::arch::is_x86_feature_detected!("avx");
+    #[cfg(not(target_arch = "x86_64"))]
+    let tiled = false;
+    for r in 0..rows {
+        for c in 0..cols {
+            if tiled && r < full_rows && c < full_cols {
+                continue;
+            }
+            dst[c * dst_stride + r] = src[r * cols + c];
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if tiled {
+        for r0 in (0..full_rows).step_by(T) {
+            for c0 in (0..full_cols).step_by(T) {
+                // SAFETY: AVX is present; the tile's source rows lie inside the `rows × cols`
+                // block and its destination rows inside `dst` (both asserted above).
+                unsafe {
+                    tile_8x8(
+                        src.as_ptr().add(r0 * cols + c0),
+                        cols,
+                        dst.as_mut_ptr().add(c0 * dst_stride + r0),
+                        dst_stride,
+                    )
+                };
             }
         }
     }

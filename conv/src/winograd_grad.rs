@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use zm_sgemm::{self as sgemm, Epilogue, Lhs, PackedRhs, Run};
 
 use crate::buffers::{recycle, take};
-use crate::nhwc::NhwcView;
+use crate::nhwc::{NhwcView, transpose_block};
 use crate::winograd::{XI, input_transform};
 
 /// Bytes of one block's transformed input tiles.
@@ -75,8 +75,8 @@ fn output_grad_transform(
     let (c, count) = (dy.c, tiles.len());
     let zeros = vec![0.0f32; c];
     let mut dm = take(XI * c * count);
-    // Tiles go in groups of 16 through a small `[ξ][c][16]` buffer (in cache), so that every
-    // channel's row of the output is written 16 tiles (a cache line) at a time.
+    // Tiles go in groups of 16 through a small `[ξ][16][c]` buffer (in cache), transposed from
+    // there into the channel rows, 16 tiles (a cache line) at a time.
     let mut group = vec![0.0f32; XI * c * GROUP];
     let mut t_rows = vec![0.0f32; 8 * c];
     let first = tiles.start;
@@ -106,15 +106,18 @@ fn output_grad_transform(
             for i in 0..4 {
                 let (left, right) = (&t_rows[2 * i * c..][..c], &t_rows[(2 * i + 1) * c..][..c]);
                 for (j, combine) in A_ROWS.iter().enumerate() {
-                    let xi = i * 4 + j;
-                    for (ch, (&p, &q)) in left.iter().zip(right).enumerate() {
-                        group[(xi * c + ch) * GROUP + slot] = combine[0] * p + combine[1] * q;
+                    let dst = &mut group[((i * 4 + j) * GROUP + slot) * c..][..c];
+                    for ((d, &p), &q) in dst.iter_mut().zip(left).zip(right) {
+                        *d = combine[0] * p + combine[1] * q;
                     }
                 }
             }
         }
-        for (row, values) in group.chunks_exact(GROUP).enumerate() {
-            dm[row * count + start - first..][..len].copy_from_slice(&values[..len]);
+        // Each ξ's `len × c` block, transposed into the channel rows.
+        for xi in 0..XI {
+            let block = &group[xi * GROUP * c..][..len * c];
+            let rows = &mut dm[xi * c * count + start - first..];
+            transpose_block(block, (len, c), rows, count);
         }
     }
     dm
