@@ -74,13 +74,27 @@ where
         .for_each(|(img, dst)| {
             dst.fill(0.0);
             let image = &x.data[img * x.h * x.w * c..][..x.h * x.w * c];
+            // Per channel, whether this window's maximum is still to be found.
+            let mut pending = vec![false; c];
             for oy in 0..y.h {
                 for ox in 0..y.w {
                     let at = ((img * y.h + oy) * y.w + ox) * c;
                     let (max, grad) = (&y.data[at..at + c], &dy.data[at..at + c]);
-                    for ch in 0..c {
-                        if let Some(cell) = first_max(image, (x.h, x.w, c), (oy, ox, ch), max[ch]) {
-                            dst[cell] += grad[ch];
+                    pending.fill(true);
+                    for (iy, ix) in window(oy, ox, (x.h, x.w)) {
+                        let cell = (iy * x.w + ix) * c;
+                        let (values, sink) = (&image[cell..cell + c], &mut dst[cell..cell + c]);
+                        // Branch-free over the channels, so that the loop vectorizes.
+                        for ((((s, &v), &m), &g), p) in sink
+                            .iter_mut()
+                            .zip(values)
+                            .zip(max)
+                            .zip(grad)
+                            .zip(&mut pending)
+                        {
+                            let hit = *p & (v == m);
+                            *s += if hit { g } else { 0.0 };
+                            *p &= !hit;
                         }
                     }
                 }
@@ -89,28 +103,13 @@ where
     x.with_data(dx)
 }
 
-/// The index of the first cell of output `(oy, ox)`'s window in channel `ch` that equals `max`.
-fn first_max(
-    image: &[f32],
-    (h, w, c): (usize, usize, usize),
-    (oy, ox, ch): (usize, usize, usize),
-    max: f32,
-) -> Option<usize> {
-    for ky in 0..3 {
-        let Some(iy) = (2 * oy + ky).checked_sub(1).filter(|&y| y < h) else {
-            continue;
-        };
-        for kx in 0..3 {
-            let Some(ix) = (2 * ox + kx).checked_sub(1).filter(|&x| x < w) else {
-                continue;
-            };
-            let cell = (iy * w + ix) * c + ch;
-            if image[cell] == max {
-                return Some(cell);
-            }
-        }
-    }
-    None
+/// The input cells of output `(oy, ox)`'s 3×3 stride-2 padding-1 window inside an `h × w`
+/// image, row by row.
+fn window(oy: usize, ox: usize, (h, w): (usize, usize)) -> impl Iterator<Item = (usize, usize)> {
+    let rows = (2 * oy).saturating_sub(1)..(2 * oy + 2).min(h);
+    rows.flat_map(move |iy| {
+        ((2 * ox).saturating_sub(1)..(2 * ox + 2).min(w)).map(move |ix| (iy, ix))
+    })
 }
 
 #[cfg(test)]
