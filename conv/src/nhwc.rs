@@ -101,32 +101,46 @@ pub(crate) fn transpose_images(src: &[f32], dst: &mut [f32], rows: usize, cols: 
 const T: usize = 8;
 
 fn transpose_image(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
+    transpose_block(image, (rows, cols), out, rows);
+}
+
+/// `dst[c·dst_stride + r] = src[r·cols + c]` for `r < rows`, `c < cols`: a `rows × cols` block
+/// transposed into rows `dst_stride` apart, in 8×8 tiles held in registers (AVX shuffles where
+/// the CPU has them) and the ragged edges one value at a time.
+pub(crate) fn transpose_block(
+    src: &[f32],
+    (rows, cols): (usize, usize),
+    dst: &mut [f32],
+    dst_stride: usize,
+) {
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    assert!(src.len() >= rows * cols, "source block size");
     assert!(
-        image.len() >= rows * cols && out.len() >= rows * cols,
-        "image sizes"
+        dst_stride >= rows && dst.len() >= (cols - 1) * dst_stride + rows,
+        "destination block size"
     );
     let (full_rows, full_cols) = (rows / T * T, cols / T * T);
     #[cfg(target_arch = "x86_64")]
-    let done = if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: AVX is present, and every tile read and written lies inside the first
-        // `rows × cols` values of `image` and `out` (asserted above).
-        unsafe { full_tiles_avx(image, out, rows, cols) };
+    let tiled = std::arch::is_x86_feature_detected!("avx") && {
+        // SAFETY: AVX is present, and every tile lies inside the `rows × cols` source and
+        // its transposed place inside `dst` (asserted above).
+        unsafe { full_tiles_avx(src, (rows, cols), dst, dst_stride) };
         true
-    } else {
-        false
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let done = false;
-    if !done {
+    let tiled = false;
+    if !tiled {
         for r0 in (0..full_rows).step_by(T) {
             for c0 in (0..full_cols).step_by(T) {
                 let mut tile = [[0.0f32; T]; T];
                 for (i, line) in tile.iter_mut().enumerate() {
-                    line.copy_from_slice(&image[(r0 + i) * cols + c0..][..T]);
+                    line.copy_from_slice(&src[(r0 + i) * cols + c0..][..T]);
                 }
                 for j in 0..T {
                     let column: [f32; T] = std::array::from_fn(|i| tile[i][j]);
-                    out[(c0 + j) * rows + r0..][..T].copy_from_slice(&column);
+                    dst[(c0 + j) * dst_stride + r0..][..T].copy_from_slice(&column);
                 }
             }
         }
@@ -135,19 +149,25 @@ fn transpose_image(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
     for r in 0..rows {
         let from = if r < full_rows { full_cols } else { 0 };
         for c in from..cols {
-            out[c * rows + r] = image[r * cols + c];
+            dst[c * dst_stride + r] = src[r * cols + c];
         }
     }
 }
 
-/// The whole 8×8 tiles of [`transpose_image`], by [`tile_8x8`].
+/// The whole 8×8 tiles of [`transpose_block`], by [`tile_8x8`].
 ///
 /// # Safety
-/// The CPU has AVX, and `image` and `out` hold at least `rows × cols` values.
+/// The CPU has AVX; `src` holds `rows × cols` values and `dst` the transposed block with rows
+/// `dst_stride` apart.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-unsafe fn full_tiles_avx(image: &[f32], out: &mut [f32], rows: usize, cols: usize) {
-    let (src, dst) = (image.as_ptr(), out.as_mut_ptr());
+unsafe fn full_tiles_avx(
+    src: &[f32],
+    (rows, cols): (usize, usize),
+    dst: &mut [f32],
+    dst_stride: usize,
+) {
+    let (from, to) = (src.as_ptr(), dst.as_mut_ptr());
     let (full_rows, full_cols) = (rows / T * T, cols / T * T);
     // The shorter side goes in the inner loop, so that the lines it touches on both sides
     // (the short side's length of them) stay in L1 and are filled whole before they leave.
@@ -160,9 +180,16 @@ unsafe fn full_tiles_avx(image: &[f32], out: &mut [f32], rows: usize, cols: usiz
     for o in (0..outer).step_by(T) {
         for i in (0..inner).step_by(T) {
             let (r0, c0) = if rows_inner { (i, o) } else { (o, i) };
-            // SAFETY: rows r0..r0+8 < rows and columns c0..c0+8 < cols of a `rows × cols`
-            // source, and their transposed places in a `cols × rows` output.
-            unsafe { tile_8x8(src.add(r0 * cols + c0), cols, dst.add(c0 * rows + r0), rows) };
+            // SAFETY: rows r0..r0+8 < rows and columns c0..c0+8 < cols of the source, and
+            // their transposed places in the destination (the caller's contract).
+            unsafe {
+                tile_8x8(
+                    from.add(r0 * cols + c0),
+                    cols,
+                    to.add(c0 * dst_stride + r0),
+                    dst_stride,
+                )
+            };
         }
     }
 }
@@ -209,55 +236,6 @@ pub(crate) unsafe fn tile_8x8(
         store(5, _mm256_permute2f128_ps::<0x31>(c1, c5));
         store(6, _mm256_permute2f128_ps::<0x31>(c2, c6));
         store(7, _mm256_permute2f128_ps::<0x31>(c3, c7));
-    }
-}
-
-/// `dst[c·dst_stride + r] = src[r·cols + c]` for `r < rows`, `c < cols`: a `rows × cols` block
-/// transposed into rows `dst_stride` apart (8×8 AVX tiles where they fit, else one value at a
-/// time).
-pub(crate) fn transpose_block(
-    src: &[f32],
-    (rows, cols): (usize, usize),
-    dst: &mut [f32],
-    dst_stride: usize,
-) {
-    assert!(src.len() >= rows * cols, "source block size");
-    if rows == 0 || cols == 0 {
-        return;
-    }
-    assert!(
-        dst.len() >= (cols - 1) * dst_stride + rows,
-        "destination block size"
-    );
-    let (full_rows, full_cols) = (rows / T * T, cols / T * T);
-    #[cfg(target_arch = "x86_64")]
-    let tiled = std::arch::is_x86_feature_detected!("avx");
-    #[cfg(not(target_arch = "x86_64"))]
-    let tiled = false;
-    for r in 0..rows {
-        for c in 0..cols {
-            if tiled && r < full_rows && c < full_cols {
-                continue;
-            }
-            dst[c * dst_stride + r] = src[r * cols + c];
-        }
-    }
-    #[cfg(target_arch = "x86_64")]
-    if tiled {
-        for r0 in (0..full_rows).step_by(T) {
-            for c0 in (0..full_cols).step_by(T) {
-                // SAFETY: AVX is present; the tile's source rows lie inside the `rows × cols`
-                // block and its destination rows inside `dst` (both asserted above).
-                unsafe {
-                    tile_8x8(
-                        src.as_ptr().add(r0 * cols + c0),
-                        cols,
-                        dst.as_mut_ptr().add(c0 * dst_stride + r0),
-                        dst_stride,
-                    )
-                };
-            }
-        }
     }
 }
 

@@ -13,9 +13,10 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{DType, Flex, backend_extension};
 use burn::tensor::Tensor;
-use zm_conv::{Conv, Geometry, Nhwc, recycle};
+use zm_conv::{Geometry, Nhwc, recycle};
 
 use crate::channels_last::{NhwcInput, channels_last_tensor, contiguous_f32, nhwc_of, release};
+use crate::fast_conv::conv_of;
 
 /// One residual block on the project's kernels; see the module docs.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
@@ -171,23 +172,6 @@ impl BlockWeights<'_> {
     }
 }
 
-/// The convolution of a `[c_out, c_in, k, k]` weight and its bias, or `None` for other dtypes.
-pub(crate) fn conv_of(
-    (weight, bias): (&FlexTensor, &FlexTensor),
-    geometry: Geometry,
-) -> Option<Conv> {
-    let ([c_out, c_in, k, _], weight) = contiguous_f32(weight)?;
-    let ([_], bias) = contiguous_f32::<1>(bias)?;
-    let rows = Conv::weight_rows(weight.as_slice::<f32>()?, c_out, c_in, k, None);
-    Some(Conv::new(
-        rows,
-        bias.as_slice::<f32>()?.to_vec(),
-        c_in,
-        c_out,
-        geometry,
-    ))
-}
-
 /// `(y, relu(conv1(x)), x)`, all channels-last (`x` as read: borrowed or transposed).
 fn forward<'x>(
     x: &'x FlexTensor,
@@ -338,7 +322,8 @@ mod backward {
         fn backward(self, ops: Ops<State, N>, grads: &mut Gradients, _: &mut Checkpointer) {
             let dy = grads.consume::<Flex>(&ops.node);
             let parents: Vec<_> = ops.parents.into_iter().collect();
-            let gradients = block_gradients(&ops.state, &dy, |i| parents[i].is_some());
+            let wanted = |i: usize| parents.get(i).is_some_and(Option::is_some);
+            let gradients = block_gradients(&ops.state, &dy, wanted);
             for (parent, grad) in parents.iter().zip(gradients) {
                 if let (Some(node), Some(grad)) = (parent, grad) {
                     grads.register::<Flex>(node.id, grad);
@@ -365,8 +350,10 @@ mod backward {
         let w_of = |t: &FlexTensor| contiguous_f32::<4>(t).expect(ACCEPTED);
         let (w1_dims, w1) = w_of(weights.conv1.0);
         let (w2_dims, w2) = w_of(weights.conv2.0);
+        // conv2's bias and the skip's take the same gradient: the sums of `g`.
+        let g_sums = (wanted(4) || wanted(6)).then(|| bias_grad(&g));
         if wanted(4) {
-            out[4] = Some(bias_tensor(bias_grad(&g)));
+            out[4] = g_sums.clone().map(bias_tensor);
         }
         if wanted(3) {
             let dw = weight_grad_nhwc(&hidden, &g, weights.conv2_geometry());
@@ -376,7 +363,7 @@ mod backward {
         if let Some((down_w, _)) = weights.down {
             let (wd_dims, wd) = w_of(down_w);
             if wanted(6) {
-                out[6] = Some(bias_tensor(bias_grad(&g)));
+                out[6] = g_sums.map(bias_tensor);
             }
             if wanted(5) {
                 let dw = weight_grad_nhwc(&x, &g, weights.down_geometry());

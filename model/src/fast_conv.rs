@@ -154,24 +154,35 @@ fn forward(
     pad: usize,
 ) -> Option<FlexTensor> {
     let input = nhwc_of(x)?;
+    let layout = weight.layout();
+    let [_, c_in, k, _] = (layout.num_dims() == 4).then(|| layout.shape().dims())?;
+    (c_in == input.c).then_some(())?;
+    let conv = conv_of((weight, bias), Geometry { k, stride, pad })?;
+    let y = conv.forward(&input, None, false);
+    let shape = [input.n, conv.c_out(), y.h, y.w];
+    release(input);
+    let values = y.to_nchw();
+    recycle(y.data);
+    Some(f32_tensor(values, shape))
+}
+
+/// The [`Conv`] of a `[c_out, c_in, k, k]` weight and its `[c_out]` bias, or `None` for other
+/// dtypes, ranks or sizes.
+pub(crate) fn conv_of(
+    (weight, bias): (&FlexTensor, &FlexTensor),
+    geometry: Geometry,
+) -> Option<Conv> {
     let ([c_out, c_in, k, _], weight) = contiguous_f32(weight)?;
     let ([c_bias], bias) = contiguous_f32::<1>(bias)?;
-    (c_bias == c_out && c_in == input.c).then_some(())?;
-    let geometry = Geometry { k, stride, pad };
+    (c_bias == c_out && k == geometry.k).then_some(())?;
     let rows = Conv::weight_rows(weight.as_slice::<f32>()?, c_out, c_in, k, None);
-    let conv = Conv::new(
+    Some(Conv::new(
         rows,
         bias.as_slice::<f32>()?.to_vec(),
         c_in,
         c_out,
         geometry,
-    );
-    let y = conv.forward(&input, None, false);
-    let shape = [input.n, c_out, y.h, y.w];
-    release(input);
-    let values = y.to_nchw();
-    recycle(y.data);
-    Some(f32_tensor(values, shape))
+    ))
 }
 
 #[cfg(feature = "autodiff")]

@@ -17,7 +17,8 @@ use burn::tensor::{DType, Tensor};
 use zm_conv::{Geometry, Nhwc, max_pool_3x3_s2, recycle};
 
 use crate::channels_last::{NhwcInput, channels_last_tensor, nhwc_of, release};
-use crate::fast_block::{Folded, conv_of};
+use crate::fast_block::Folded;
+use crate::fast_conv::conv_of;
 
 /// The stem on the project's kernels; see the module docs.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]

@@ -673,9 +673,9 @@ mod tests {
     }
 
     #[test]
-    fn repacking_into_a_used_buffer_leaves_nothing_stale() {
-        // A larger earlier pack leaves non-zero values where the ragged last panel's padding
-        // columns now lie; they must read as zeros.
+    fn packing_into_a_used_larger_buffer_gives_the_same_product() {
+        // A larger earlier pack leaves its values (and a longer length) behind; the new pack
+        // must be laid out afresh over them, ragged last panel included.
         let (m, k, n) = (9, 20, 70);
         let (a, b) = (values(m * k, 3), values(k * n, 4));
         let Some(big) = PackedRhs::new(&values(40 * 128, 9), 40, 128) else {
