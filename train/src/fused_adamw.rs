@@ -50,10 +50,10 @@ impl FusedAdamWStep for Flex {
         moment_2: FlexTensor,
         s: StepScalars,
     ) -> (FlexTensor, FlexTensor, FlexTensor) {
-        let mut param = param.to_contiguous();
-        let grad = grad.to_contiguous();
-        let mut m = moment_1.to_contiguous();
-        let mut v = moment_2.to_contiguous();
+        let mut param = owned_contiguous(param);
+        let grad = owned_contiguous(grad);
+        let mut m = owned_contiguous(moment_1);
+        let mut v = owned_contiguous(moment_2);
         let g: &[f32] = grad.as_slice().expect("contiguous f32");
         let (p_out, m_out, v_out) = (
             param.storage_mut::<f32>(),
@@ -69,6 +69,19 @@ impl FusedAdamWStep for Flex {
             .for_each(|(((p, m), v), g)| update(p, m, v, g, &s));
         (param, m, v)
     }
+}
+
+/// `t` itself when it is dense from the start of its buffer, else a dense copy.
+///
+/// Why not `to_contiguous`: on a dense tensor it returns a second handle to the same buffer,
+/// and while the first handle lives, `storage_mut` sees the buffer as shared and copies it:
+/// three whole-model copies per step (a fifth of a DP step).
+fn owned_contiguous(t: FlexTensor) -> FlexTensor {
+    let layout = t.layout();
+    let dense = t.is_contiguous()
+        && layout.start_offset() == 0
+        && t.bytes().len() == layout.num_elements() * t.dtype().size();
+    if dense { t } else { t.to_contiguous() }
 }
 
 /// One chunk of the step, vectorized with AVX-512 where the CPU has it. Each lane does the
@@ -249,6 +262,38 @@ mod tests {
                 .unwrap(),
         );
         values
+    }
+
+    /// Unshared buffers are updated where they lie: no copy of the parameter or the moments.
+    #[test]
+    fn updates_unshared_buffers_in_place() {
+        use burn::backend::flex::Layout;
+        use burn::backend::{Bytes, DType, Shape};
+        let tensor = |salt| {
+            FlexTensor::new(
+                Bytes::from_elems(values(300, salt)),
+                Layout::contiguous(Shape::new([300])),
+                DType::F32,
+            )
+        };
+        let (param, grad, m, v) = (tensor(1), tensor(2), tensor(3), tensor(4));
+        let address = |t: &FlexTensor| t.bytes().as_ptr();
+        let before = [address(&param), address(&m), address(&v)];
+        let scalars = StepScalars {
+            beta_1: 0.9,
+            beta_2: 0.999,
+            epsilon: 1e-8,
+            corrections: [0.1, 0.001],
+            lr: 1e-2,
+            decay: None,
+        };
+        let (param, m, v) = Flex::zm_adamw_step(param, grad, m, v, scalars);
+        assert_eq!([address(&param), address(&m), address(&v)], before);
+        assert_ne!(
+            param.storage::<f32>(),
+            &values(300, 1)[..],
+            "the step moved the values"
+        );
     }
 
     /// Four steps from the same start: the fused step is burn's AdamW, to the last bit, with
