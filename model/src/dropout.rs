@@ -10,7 +10,7 @@
 //! deterministic (and the same for any number of threads).
 
 use burn::nn::Dropout;
-use burn::tensor::{Distribution, Tensor, TensorData};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -24,20 +24,28 @@ const CHUNK: usize = 1 << 16;
 /// `layer`'s dropout of `input`: the identity outside training, as burn's.
 pub fn dropout<const D: usize>(layer: &Dropout, input: Tensor<D>) -> Tensor<D> {
     let device = input.device();
-    let active = layer.training.is_enabled() && device.is_autodiff() && layer.prob > 0.0;
-    if !active || !is_flex(&device) {
+    if !drops_on_flex(layer, &device) {
         return layer.forward(input);
     }
-    // Two 24-bit draws from the device's generator: the seed follows the run's seed.
-    let draws = Tensor::<1>::random([2], Distribution::Uniform(0.0, 1.0), &device)
+    let shape = input.shape();
+    let mask = scaled_keep_mask(shape.num_elements(), 1.0 - layer.prob, mask_seed(&device));
+    input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
+}
+
+/// Whether `layer` drops anything on `device` with the project's mask (training on flex).
+pub(crate) fn drops_on_flex(layer: &Dropout, device: &Device) -> bool {
+    layer.training.is_enabled() && device.is_autodiff() && layer.prob > 0.0 && is_flex(device)
+}
+
+/// A mask seed from two 24-bit draws of the device's generator, so that masks follow the
+/// run's seed.
+pub(crate) fn mask_seed(device: &Device) -> u64 {
+    let draws = Tensor::<1>::random([2], Distribution::Uniform(0.0, 1.0), device)
         .into_data()
         .try_to_vec::<f32>()
         .unwrap_or_default();
     let bits = |v: Option<&f32>| (v.copied().unwrap_or(0.0) * (1 << 24) as f32) as u64;
-    let seed = bits(draws.first()) | bits(draws.get(1)) << 24;
-    let shape = input.shape();
-    let mask = scaled_keep_mask(shape.num_elements(), 1.0 - layer.prob, seed);
-    input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
+    bits(draws.first()) | bits(draws.get(1)) << 24
 }
 
 /// `len` values, each `1 / keep` with probability `keep` and 0 otherwise.

@@ -12,3 +12,4 @@ mod dp_policy;
 mod dp_scheduler;
 mod fast_block;
 mod fast_conv;
+mod residual_norm;

@@ -11,6 +11,7 @@ pub mod init;
 pub mod loss;
 pub mod model;
 pub mod position;
+pub mod residual_norm;
 pub mod transformer;
 
 pub use config::{ActConfig, ActConfigError, FeedForwardActivation};

@@ -11,6 +11,7 @@ use burn::tensor::{Bool, Device, Tensor};
 use super::attention::MultiHeadAttention;
 use super::config::{ActConfig, FeedForwardActivation};
 use super::init::{WeightInit, linear};
+use super::residual_norm::residual_norm;
 
 /// `x + pos`, broadcasting a `[1, L, D]` table over the batch.
 fn with_pos(x: Tensor<3>, pos: Option<&Tensor<3>>) -> Tensor<3> {
@@ -123,11 +124,8 @@ impl EncoderLayer {
         } else {
             let qk = with_pos(x.clone(), pos);
             let att = self.self_attn.forward(qk.clone(), qk, x.clone(), mask);
-            let x = self
-                .norm1
-                .forward(x + crate::dropout::dropout(&self.dropout1, att));
-            self.norm2
-                .forward(x.clone() + crate::dropout::dropout(&self.dropout2, self.ff.forward(x)))
+            let x = residual_norm(&self.norm1, &self.dropout1, x, att);
+            residual_norm(&self.norm2, &self.dropout2, x.clone(), self.ff.forward(x))
         }
     }
 }
@@ -258,14 +256,9 @@ impl DecoderLayer {
                     .dropout3
                     .forward(self.ff.forward(self.norm3.forward(x)))
         } else {
-            let x = self
-                .norm1
-                .forward(x.clone() + crate::dropout::dropout(&self.dropout1, self_att(x)));
-            let x = self
-                .norm2
-                .forward(x.clone() + crate::dropout::dropout(&self.dropout2, self.cross(x, ctx)));
-            self.norm3
-                .forward(x.clone() + crate::dropout::dropout(&self.dropout3, self.ff.forward(x)))
+            let x = residual_norm(&self.norm1, &self.dropout1, x.clone(), self_att(x));
+            let x = residual_norm(&self.norm2, &self.dropout2, x.clone(), self.cross(x, ctx));
+            residual_norm(&self.norm3, &self.dropout3, x.clone(), self.ff.forward(x))
         }
     }
 }
