@@ -19,7 +19,7 @@ use crate::fast_conv::is_flex;
 
 /// Values per generator stream (each chunk has its own stream, so the mask does not depend on
 /// how the chunks are shared among threads).
-const CHUNK: usize = 1 << 16;
+pub(crate) const CHUNK: usize = 1 << 16;
 
 /// `layer`'s dropout of `input`: the identity outside training, as burn's.
 pub fn dropout<const D: usize>(layer: &Dropout, input: Tensor<D>) -> Tensor<D> {
@@ -50,24 +50,40 @@ pub(crate) fn mask_seed(device: &Device) -> u64 {
 
 /// `len` values, each `1 / keep` with probability `keep` and 0 otherwise.
 pub fn scaled_keep_mask(len: usize, keep: f64, seed: u64) -> Vec<f32> {
-    // Kept when a uniform u32 falls below keep·2³².
-    let threshold = (keep * 4_294_967_296.0) as u64;
     let scale = (1.0 / keep) as f32;
     let mut mask = vec![0.0f32; len];
     mask.par_chunks_mut(CHUNK)
         .enumerate()
         .for_each(|(chunk, values)| {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            rng.set_stream(chunk as u64);
+            let mut kept = KeepDraws::new(keep, seed, chunk);
             for v in values {
-                *v = if u64::from(rng.next_u32()) < threshold {
-                    scale
-                } else {
-                    0.0
-                };
+                *v = if kept.next() { scale } else { 0.0 };
             }
         });
     mask
+}
+
+/// The keep-or-drop draws of one [`CHUNK`] of a mask: ops that apply a mask as they compute
+/// (instead of reading a mask tensor) draw the same values as [`scaled_keep_mask`].
+pub(crate) struct KeepDraws {
+    rng: ChaCha8Rng,
+    /// Kept when a uniform u32 falls below keep·2³².
+    threshold: u64,
+}
+
+impl KeepDraws {
+    pub(crate) fn new(keep: f64, seed: u64, chunk: usize) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(chunk as u64);
+        let threshold = (keep * 4_294_967_296.0) as u64;
+        Self { rng, threshold }
+    }
+
+    /// Whether the next value is kept.
+    #[inline]
+    pub(crate) fn next(&mut self) -> bool {
+        u64::from(self.rng.next_u32()) < self.threshold
+    }
 }
 
 #[cfg(test)]

@@ -9,9 +9,11 @@ use burn::tensor::activation::{gelu, relu};
 use burn::tensor::{Bool, Device, Tensor};
 
 use super::attention::MultiHeadAttention;
+use super::bias_relu_dropout::bias_relu_dropout;
 use super::config::{ActConfig, FeedForwardActivation};
 use super::init::{WeightInit, linear};
 use super::residual_norm::residual_norm;
+use crate::dropout::{drops_on_flex, mask_seed};
 
 /// `x + pos`, broadcasting a `[1, L, D]` table over the batch.
 fn with_pos(x: Tensor<3>, pos: Option<&Tensor<3>>) -> Tensor<3> {
@@ -48,6 +50,18 @@ impl FeedForward {
 
     /// `[B, L, D] → [B, L, D]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let device = x.device();
+        let bias = self.linear1.bias.as_ref().map(|b| b.val());
+        if let (Some(bias), FeedForwardActivation::Relu, true) =
+            (bias, self.activation, drops_on_flex(&self.dropout, &device))
+        {
+            // Training on flex: the bias, ReLU and dropout as one op (`bias_relu_dropout`).
+            let h = burn::tensor::module::linear(x, self.linear1.weight.val(), None);
+            let [b, l, n] = h.dims();
+            let keep = 1.0 - self.dropout.prob;
+            let h = bias_relu_dropout(h.reshape([b * l, n]), bias, keep, mask_seed(&device));
+            return self.linear2.forward(h.reshape([b, l, n]));
+        }
         let h = self.linear1.forward(x);
         let h = match self.activation {
             FeedForwardActivation::Relu => relu(h),
