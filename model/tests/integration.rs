@@ -6,6 +6,7 @@ mod act_import;
 mod act_model;
 mod act_parity;
 mod act_timing;
+mod attention_core;
 mod bias_relu_dropout;
 mod dp_import;
 mod dp_parity;

@@ -11,7 +11,9 @@ use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Bool, Device, Tensor};
 
+use super::attention_core::{self, attention_core};
 use super::init::{WeightInit, linear, zero_bias};
+use crate::dropout::{drops_on_flex, mask_seed};
 
 /// Scaled dot-product attention over `n_heads` heads, with dropout on the attention weights.
 #[derive(Module, Debug)]
@@ -72,10 +74,20 @@ impl MultiHeadAttention {
         let [b, lq, d] = query.dims();
         let lk = key.dims()[1];
         let (h, hd) = (self.n_heads, d / self.n_heads);
+        let (q, k, v) = (
+            self.q_proj.forward(query),
+            self.k_proj.forward(key),
+            self.v_proj.forward(value),
+        );
+        let device = q.device();
+        if drops_on_flex(&self.dropout, &device) && attention_core::available() {
+            // Training on flex: every head in one op, read in place from the projections.
+            let dropout = (1.0 - self.dropout.prob, mask_seed(&device));
+            let context = attention_core((q, k, v), key_padding_mask, h, dropout);
+            return self.out_proj.forward(context);
+        }
         let heads = |x: Tensor<3>, l: usize| x.reshape([b, l, h, hd]).swap_dims(1, 2);
-        let q = heads(self.q_proj.forward(query), lq);
-        let k = heads(self.k_proj.forward(key), lk);
-        let v = heads(self.v_proj.forward(value), lk);
+        let (q, k, v) = (heads(q, lq), heads(k, lk), heads(v, lk));
         let mask = key_padding_mask.map(|m| m.reshape([b, 1, 1, lk]).expand([b, h, lq, lk]));
         let context = if q.device().is_autodiff() {
             self.attend_stepwise(q, k, v, mask)

@@ -5,6 +5,7 @@
 //! processor does), state and actions z-scored by the caller.
 
 pub mod attention;
+pub mod attention_core;
 pub mod bias_relu_dropout;
 pub mod config;
 pub mod cvae;

@@ -1,0 +1,93 @@
+//! The fused attention core (`zm_model::act::attention_core`) against burn's step-by-step
+//! heads (scores, padding mask, softmax, dropout with the same factors, product with v):
+//! the same output and, with the `autodiff` feature, the same gradients of q, k and v.
+
+use burn::tensor::activation::softmax;
+use burn::tensor::{Bool, Device, Tensor, TensorData};
+use zm_model::act::attention_core::{attention_core, available, keep_factors};
+
+const B: usize = 2;
+const LQ: usize = 5;
+const LK: usize = 7;
+const D: usize = 12;
+const H: usize = 3;
+const SEED: u64 = 5;
+
+fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
+    let len: usize = shape.iter().product();
+    let values: Vec<f32> = (0..len)
+        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / 11.0 - 1.0)
+        .collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+/// Keys 5 and 6 of the second batch item are padding.
+fn padding(device: &Device) -> Tensor<2, Bool> {
+    let pad: Vec<bool> = (0..B * LK).map(|i| i >= LK + 5).collect();
+    Tensor::from_data(TensorData::new(pad, [B, LK]), device)
+}
+
+fn by_layers(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, keep: f64, device: &Device) -> Tensor<3> {
+    let hd = D / H;
+    let heads = |x: Tensor<3>, l: usize| x.reshape([B, l, H, hd]).swap_dims(1, 2);
+    let (q, k, v) = (heads(q, LQ), heads(k, LK), heads(v, LK));
+    let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / (hd as f64).sqrt());
+    let mask = padding(device)
+        .reshape([B, 1, 1, LK])
+        .expand([B, H, LQ, LK]);
+    let weights = softmax(scores.mask_fill(mask, f32::NEG_INFINITY), 3);
+    let factors: Vec<f32> = (0..B * H)
+        .flat_map(|t| keep_factors(LQ * LK, keep, SEED, t))
+        .collect();
+    let factors = Tensor::<4>::from_data(TensorData::new(factors, [B, H, LQ, LK]), device);
+    (weights * factors)
+        .matmul(v)
+        .swap_dims(1, 2)
+        .reshape([B, LQ, D])
+}
+
+fn max_diff<const N: usize>(a: Tensor<N>, b: Tensor<N>) -> f32 {
+    (a - b).abs().max().into_scalar::<f32>()
+}
+
+#[test]
+fn fused_attention_matches_burns_heads() {
+    if !available() {
+        eprintln!("skipped: the fused attention needs AVX-512");
+        return;
+    }
+    let device = Device::flex();
+    let (q, k, v) = (
+        tensor([B, LQ, D], 1, &device),
+        tensor([B, LK, D], 2, &device),
+        tensor([B, LK, D], 3, &device),
+    );
+    let qkv = (q.clone(), k.clone(), v.clone());
+    let got = attention_core(qkv, Some(padding(&device)), H, (0.7, SEED));
+    let d = max_diff(got, by_layers(q, k, v, 0.7, &device));
+    assert!(d < 1e-5, "output {d}");
+}
+
+#[cfg(feature = "autodiff")]
+#[test]
+fn fused_attention_gradients_match_burns() {
+    if !available() {
+        eprintln!("skipped: the fused attention needs AVX-512");
+        return;
+    }
+    let device = Device::flex().autodiff();
+    let q = tensor::<3>([B, LQ, D], 1, &device).require_grad();
+    let k = tensor::<3>([B, LK, D], 2, &device).require_grad();
+    let v = tensor::<3>([B, LK, D], 3, &device).require_grad();
+    let weights = tensor::<3>([B, LQ, D], 4, &device);
+    let qkv = (q.clone(), k.clone(), v.clone());
+    let fused = attention_core(qkv, Some(padding(&device)), H, (0.7, SEED));
+    let fused = (fused * weights.clone()).sum().backward();
+    let layers = (by_layers(q.clone(), k.clone(), v.clone(), 0.7, &device) * weights)
+        .sum()
+        .backward();
+    for (name, x) in [("q", &q), ("k", &k), ("v", &v)] {
+        let d = max_diff(x.grad(&fused).expect(name), x.grad(&layers).expect(name));
+        assert!(d < 1e-5, "d{name}: {d}");
+    }
+}
