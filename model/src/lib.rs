@@ -13,3 +13,4 @@ pub mod fast_stem;
 pub mod lerobot;
 pub mod parity;
 pub mod resnet;
+pub mod row_linear;

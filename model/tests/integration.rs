@@ -15,3 +15,4 @@ mod dp_scheduler;
 mod fast_block;
 mod fast_conv;
 mod residual_norm;
+mod row_linear;

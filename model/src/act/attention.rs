@@ -14,6 +14,7 @@ use burn::tensor::{Bool, Device, Tensor};
 use super::attention_core::{self, attention_core};
 use super::init::{WeightInit, linear, zero_bias};
 use crate::dropout::{drops_on_flex, mask_seed};
+use crate::row_linear;
 
 /// Scaled dot-product attention over `n_heads` heads, with dropout on the attention weights.
 #[derive(Module, Debug)]
@@ -75,16 +76,16 @@ impl MultiHeadAttention {
         let lk = key.dims()[1];
         let (h, hd) = (self.n_heads, d / self.n_heads);
         let (q, k, v) = (
-            self.q_proj.forward(query),
-            self.k_proj.forward(key),
-            self.v_proj.forward(value),
+            row_linear::forward(&self.q_proj, query),
+            row_linear::forward(&self.k_proj, key),
+            row_linear::forward(&self.v_proj, value),
         );
         let device = q.device();
         if drops_on_flex(&self.dropout, &device) && attention_core::available() {
             // Training on flex: every head in one op, read in place from the projections.
             let dropout = (1.0 - self.dropout.prob, mask_seed(&device));
             let context = attention_core((q, k, v), key_padding_mask, h, dropout);
-            return self.out_proj.forward(context);
+            return row_linear::forward(&self.out_proj, context);
         }
         let heads = |x: Tensor<3>, l: usize| x.reshape([b, l, h, hd]).swap_dims(1, 2);
         let (q, k, v) = (heads(q, lq), heads(k, lk), heads(v, lk));

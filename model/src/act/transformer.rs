@@ -14,6 +14,7 @@ use super::config::{ActConfig, FeedForwardActivation};
 use super::init::{WeightInit, linear};
 use super::residual_norm::residual_norm;
 use crate::dropout::{drops_on_flex, mask_seed};
+use crate::row_linear;
 
 /// `x + pos`, broadcasting a `[1, L, D]` table over the batch.
 fn with_pos(x: Tensor<3>, pos: Option<&Tensor<3>>) -> Tensor<3> {
@@ -56,11 +57,11 @@ impl FeedForward {
             (bias, self.activation, drops_on_flex(&self.dropout, &device))
         {
             // Training on flex: the bias, ReLU and dropout as one op (`bias_relu_dropout`).
-            let h = burn::tensor::module::linear(x, self.linear1.weight.val(), None);
+            let h = row_linear::forward_no_bias(self.linear1.weight.val(), x);
             let [b, l, n] = h.dims();
             let keep = 1.0 - self.dropout.prob;
             let h = bias_relu_dropout(h.reshape([b * l, n]), bias, keep, mask_seed(&device));
-            return self.linear2.forward(h.reshape([b, l, n]));
+            return row_linear::forward(&self.linear2, h.reshape([b, l, n]));
         }
         let h = self.linear1.forward(x);
         let h = match self.activation {

@@ -1,0 +1,72 @@
+//! The linear layer's own products (`zm_model::row_linear`) against burn's `Linear`: the same
+//! output and, with the `autodiff` feature, the same gradients of the input, the weight and
+//! the bias, on one thread's size and on a product split across threads.
+
+use burn::module::Param;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Device, Tensor, TensorData};
+use zm_model::row_linear;
+
+fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
+    let len: usize = shape.iter().product();
+    let values: Vec<f32> = (0..len)
+        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / 11.0 - 1.0)
+        .collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+fn layer(d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
+    let mut layer = LinearConfig::new(d_in, d_out).with_bias(bias).init(device);
+    layer.weight = Param::from_tensor(tensor([d_in, d_out], 1, device));
+    if bias {
+        layer.bias = Some(Param::from_tensor(tensor([d_out], 2, device)));
+    }
+    layer
+}
+
+fn max_diff<const N: usize>(a: Tensor<N>, b: Tensor<N>) -> f32 {
+    (a - b).abs().max().into_scalar::<f32>()
+}
+
+#[cfg(feature = "autodiff")]
+#[test]
+fn row_linear_matches_burns_linear_with_gradients() {
+    let device = Device::flex().autodiff();
+    // (batch, rows, d_in, d_out): one thread's product, then one split across threads.
+    for (b, l, d_in, d_out) in [(2, 37, 24, 40), (4, 50, 96, 80)] {
+        for bias in [true, false] {
+            let layer = layer(d_in, d_out, bias, &device);
+            let x = tensor::<3>([b, l, d_in], 3, &device).require_grad();
+            let weights = tensor::<3>([b, l, d_out], 4, &device);
+            let got = row_linear::forward(&layer, x.clone());
+            let want = layer.forward(x.clone());
+            let case = format!("{b}×{l}×{d_in}→{d_out}, bias {bias}");
+            assert!(
+                max_diff(got.clone(), want.clone()) < 1e-4,
+                "{case}: forward"
+            );
+            let got = (got * weights.clone()).sum().backward();
+            let want = (want * weights).sum().backward();
+            let dx = max_diff(x.grad(&got).expect("dx"), x.grad(&want).expect("dx"));
+            assert!(dx < 1e-4, "{case}: dx {dx}");
+            let w = layer.weight.val();
+            let dw = max_diff(w.grad(&got).expect("dw"), w.grad(&want).expect("dw"));
+            assert!(dw < 1e-3, "{case}: dweight {dw}");
+            if let Some(bias) = &layer.bias {
+                let bias = bias.val();
+                let db = max_diff(bias.grad(&got).expect("db"), bias.grad(&want).expect("db"));
+                assert!(db < 1e-3, "{case}: dbias {db}");
+            }
+        }
+    }
+}
+
+/// Off the autodiff device it is burn's layer itself.
+#[test]
+fn row_linear_is_burns_layer_in_inference() {
+    let device = Device::flex();
+    let layer = layer(24, 40, true, &device);
+    let x = tensor::<3>([2, 37, 24], 3, &device);
+    let got = row_linear::forward(&layer, x.clone());
+    assert_eq!(max_diff(got, layer.forward(x)), 0.0);
+}
