@@ -1,5 +1,6 @@
 //! A linear layer on flex as one strided product per direction, with a hand-written backward
-//! (the `autodiff` feature): `y = x·W (+ bias)` on `[rows, d_in]` rows.
+//! (the `autodiff` feature): `y = x·W (+ bias)` on `[rows, d_in]` rows, and so any product of
+//! two matrices (DP's temporal convolutions are such products).
 //!
 //! Why: burn-flex allocates every product's output zeroed and then copies it into an aligned
 //! buffer (`FlexTensor::empty`), so each of a linear layer's three products (forward, input
@@ -77,6 +78,26 @@ pub fn forward_no_bias(weight: Tensor<2>, x: Tensor<3>) -> Tensor<3> {
         weight.into_dispatch(),
     );
     Tensor::<2>::from_dispatch(y).reshape([b, l, d_out])
+}
+
+/// `a·b` for `a [m, k]` and `b [k, n]`, on the products here while training on flex (the
+/// bias-free layer with `a` as its input and `b` as its weight).
+pub fn matmul(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
+    let device = a.device();
+    let applies = device.is_autodiff()
+        && is_flex(&device)
+        && a.dtype() == DType::F32
+        && b.dtype() == DType::F32
+        && a.dims()[1] == b.dims()[0];
+    if !applies {
+        return a.matmul(b);
+    }
+    Tensor::from_dispatch(
+        <burn::backend::Dispatch as RowLinearOps>::zm_linear_no_bias(
+            a.into_dispatch(),
+            b.into_dispatch(),
+        ),
+    )
 }
 
 const ACCEPTED: &str = "zm_linear takes f32 [rows, d_in] inputs and a [d_in, d_out] weight";
