@@ -24,22 +24,25 @@ pub(crate) const CHUNK: usize = 1 << 16;
 /// `layer`'s dropout of `input`: the identity outside training, as burn's.
 pub fn dropout<const D: usize>(layer: &Dropout, input: Tensor<D>) -> Tensor<D> {
     let device = input.device();
-    if !drops_on_flex(layer, &device) {
+    let Some((keep, seed)) = flex_mask(layer, &device) else {
         return layer.forward(input);
-    }
+    };
     let shape = input.shape();
-    let mask = scaled_keep_mask(shape.num_elements(), 1.0 - layer.prob, mask_seed(&device));
+    let mask = scaled_keep_mask(shape.num_elements(), keep, seed);
     input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
 }
 
-/// Whether `layer` drops anything on `device` with the project's mask (training on flex).
-pub(crate) fn drops_on_flex(layer: &Dropout, device: &Device) -> bool {
-    layer.training.is_enabled() && device.is_autodiff() && layer.prob > 0.0 && is_flex(device)
+/// `(keep probability, mask seed)` when `layer` drops anything on `device` with the project's
+/// mask (training on flex), else `None`. Only then is a seed drawn from the device's generator.
+pub(crate) fn flex_mask(layer: &Dropout, device: &Device) -> Option<(f64, u64)> {
+    let drops =
+        layer.training.is_enabled() && device.is_autodiff() && layer.prob > 0.0 && is_flex(device);
+    drops.then(|| (1.0 - layer.prob, mask_seed(device)))
 }
 
 /// A mask seed from two 24-bit draws of the device's generator, so that masks follow the
 /// run's seed.
-pub(crate) fn mask_seed(device: &Device) -> u64 {
+fn mask_seed(device: &Device) -> u64 {
     let draws = Tensor::<1>::random([2], Distribution::Uniform(0.0, 1.0), device)
         .into_data()
         .try_to_vec::<f32>()

@@ -33,14 +33,15 @@ pub trait RowLinearOps: burn::backend::Backend {
     fn zm_linear_no_bias(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self>;
 }
 
-/// Whether the products run here: training on flex with f32 values.
-fn applies(x: &Tensor<3>, weight: &Tensor<2>) -> bool {
+/// Whether the products run here: training on flex with f32 values whose last axis meets the
+/// weight's rows.
+fn applies<const D: usize>(x: &Tensor<D>, weight: &Tensor<2>) -> bool {
     let device = x.device();
     device.is_autodiff()
         && is_flex(&device)
         && x.dtype() == DType::F32
         && weight.dtype() == DType::F32
-        && x.dims()[2] == weight.dims()[0]
+        && x.dims()[D - 1] == weight.dims()[0]
 }
 
 /// `layer.forward(x)` for `x [B, L, d_in]`, on the products here while training on flex.
@@ -83,13 +84,7 @@ pub fn forward_no_bias(weight: Tensor<2>, x: Tensor<3>) -> Tensor<3> {
 /// `a·b` for `a [m, k]` and `b [k, n]`, on the products here while training on flex (the
 /// bias-free layer with `a` as its input and `b` as its weight).
 pub fn matmul(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
-    let device = a.device();
-    let applies = device.is_autodiff()
-        && is_flex(&device)
-        && a.dtype() == DType::F32
-        && b.dtype() == DType::F32
-        && a.dims()[1] == b.dims()[0];
-    if !applies {
+    if !applies(&a, &b) {
         return a.matmul(b);
     }
     Tensor::from_dispatch(

@@ -2,6 +2,7 @@
 //! heads (scores, padding mask, softmax, dropout with the same factors, product with v):
 //! the same output and, with the `autodiff` feature, the same gradients of q, k and v.
 
+use crate::support::{max_diff, ramp};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 use zm_model::act::attention_core::{attention_core, available, keep_factors};
@@ -14,11 +15,7 @@ const H: usize = 3;
 const SEED: u64 = 5;
 
 fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
-    let len: usize = shape.iter().product();
-    let values: Vec<f32> = (0..len)
-        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / 11.0 - 1.0)
-        .collect();
-    Tensor::from_data(TensorData::new(values, shape), device)
+    ramp(shape, salt, (11.0, 1.0), device)
 }
 
 /// Keys 5 and 6 of the second batch item are padding.
@@ -44,10 +41,6 @@ fn by_layers(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, keep: f64, device: &Devic
         .matmul(v)
         .swap_dims(1, 2)
         .reshape([B, LQ, D])
-}
-
-fn max_diff<const N: usize>(a: Tensor<N>, b: Tensor<N>) -> f32 {
-    (a - b).abs().max().into_scalar::<f32>()
 }
 
 #[test]

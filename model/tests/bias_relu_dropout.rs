@@ -3,6 +3,7 @@
 //! (`zm_model::dropout::scaled_keep_mask` of the same seed): the same output and, with the
 //! `autodiff` feature, the same gradients of `h` and the bias.
 
+use crate::support::{max_diff, ramp};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use zm_model::act::bias_relu_dropout::bias_relu_dropout;
@@ -14,22 +15,14 @@ const N: usize = 2000;
 const KEEP: f64 = 0.75;
 const SEED: u64 = 11;
 
-fn tensor<const D: usize>(shape: [usize; D], salt: usize, device: &Device) -> Tensor<D> {
-    let len: usize = shape.iter().product();
-    let values: Vec<f32> = (0..len)
-        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / 7.0 - 1.5)
-        .collect();
-    Tensor::from_data(TensorData::new(values, shape), device)
+fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
+    ramp(shape, salt, (7.0, 1.5), device)
 }
 
 fn by_layers(h: Tensor<2>, bias: Tensor<1>, device: &Device) -> Tensor<2> {
     let mask = scaled_keep_mask(ROWS * N, KEEP, SEED);
     let mask = Tensor::<2>::from_data(TensorData::new(mask, [ROWS, N]), device);
     relu(h + bias.unsqueeze::<2>()) * mask
-}
-
-fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-    (a - b).abs().max().into_scalar::<f32>()
 }
 
 #[test]

@@ -16,3 +16,4 @@ mod fast_block;
 mod fast_conv;
 mod residual_norm;
 mod row_linear;
+mod support;

@@ -2,25 +2,14 @@
 //! burn's layer norm over the same sum: the same output and, with the `autodiff` feature, the
 //! same gradients of the input, the branch, `gamma` and `beta`.
 
+use crate::support::{max_diff, ramp};
 use burn::backend::Dispatch;
 use burn::nn::{DropoutConfig, LayerNormConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use zm_model::act::residual_norm::{ResidualNormOps, residual_norm};
 
-/// Fixed values (not the device's generator, which other tests draw from concurrently).
-fn values(len: usize, salt: usize) -> Vec<f32> {
-    (0..len)
-        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / 7.0 - 1.5)
-        .collect()
-}
-
-fn tensor<const D: usize>(shape: [usize; D], salt: usize, device: &Device) -> Tensor<D> {
-    let len = shape.iter().product();
-    Tensor::from_data(TensorData::new(values(len, salt), shape), device)
-}
-
-fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-    (a - b).abs().max().into_scalar::<f32>()
+fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
+    ramp(shape, salt, (7.0, 1.5), device)
 }
 
 /// 37 rows (two full blocks of 16 and a ragged one) of 24 values.

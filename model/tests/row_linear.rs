@@ -2,17 +2,14 @@
 //! output and, with the `autodiff` feature, the same gradients of the input, the weight and
 //! the bias, on one thread's size and on a product split across threads.
 
+use crate::support::{max_diff, ramp};
 use burn::module::Param;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use zm_model::row_linear;
 
 fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
-    let len: usize = shape.iter().product();
-    let values: Vec<f32> = (0..len)
-        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / 11.0 - 1.0)
-        .collect();
-    Tensor::from_data(TensorData::new(values, shape), device)
+    ramp(shape, salt, (11.0, 1.0), device)
 }
 
 fn layer(d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
@@ -22,10 +19,6 @@ fn layer(d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
         layer.bias = Some(Param::from_tensor(tensor([d_out], 2, device)));
     }
     layer
-}
-
-fn max_diff<const N: usize>(a: Tensor<N>, b: Tensor<N>) -> f32 {
-    (a - b).abs().max().into_scalar::<f32>()
 }
 
 #[cfg(feature = "autodiff")]

@@ -13,7 +13,7 @@ use burn::tensor::{Bool, Device, Tensor};
 
 use super::attention_core::{self, attention_core};
 use super::init::{WeightInit, linear, zero_bias};
-use crate::dropout::{drops_on_flex, mask_seed};
+use crate::dropout::flex_mask;
 use crate::row_linear;
 
 /// Scaled dot-product attention over `n_heads` heads, with dropout on the attention weights.
@@ -80,10 +80,11 @@ impl MultiHeadAttention {
             row_linear::forward(&self.k_proj, key),
             row_linear::forward(&self.v_proj, value),
         );
-        let device = q.device();
-        if drops_on_flex(&self.dropout, &device) && attention_core::available() {
+        let mask = attention_core::available()
+            .then(|| flex_mask(&self.dropout, &q.device()))
+            .flatten();
+        if let Some(dropout) = mask {
             // Training on flex: every head in one op, read in place from the projections.
-            let dropout = (1.0 - self.dropout.prob, mask_seed(&device));
             let context = attention_core((q, k, v), key_padding_mask, h, dropout);
             return row_linear::forward(&self.out_proj, context);
         }

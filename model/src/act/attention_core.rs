@@ -117,6 +117,12 @@ impl Dims {
 /// `c = A·B` where `A`'s rows start at `rows` in `data` and are `B.k()` long.
 fn product(data: &[f32], rows: &[usize], rhs: &PackedRhs) -> Vec<f32> {
     let mut c = vec![0.0; rows.len() * rhs.n()];
+    accumulate_product(data, rows, rhs, &mut c);
+    c
+}
+
+/// `c += A·B` for [`product`]'s `A`, into a dense `c` of `B.n()` columns.
+fn accumulate_product(data: &[f32], rows: &[usize], rhs: &PackedRhs, c: &mut [f32]) {
     let runs = [Run {
         offset: 0,
         rhs_row: 0,
@@ -127,13 +133,13 @@ fn product(data: &[f32], rows: &[usize], rhs: &PackedRhs) -> Vec<f32> {
         runs: &runs,
         run_len: rhs.k(),
     };
-    gemm_on_this_thread(&lhs, rhs, &mut c, rhs.n(), Epilogue::default());
-    c
+    gemm_on_this_thread(&lhs, rhs, c, rhs.n(), Epilogue::default());
 }
 
-/// `c = A·B` for a dense row-major `A` of `a.len() / B.k()` rows.
-fn dense_product(a: &[f32], rhs: &PackedRhs) -> Vec<f32> {
-    product(a, &Lhs::dense_offsets(a.len() / rhs.k(), rhs.k()), rhs)
+/// `c += A·B` for a dense row-major `A` of `a.len() / B.k()` rows (the callers' `c` are fresh
+/// zeroed blocks, so this is the product itself).
+fn dense_product_into(a: &[f32], rhs: &PackedRhs, c: &mut [f32]) {
+    accumulate_product(a, &Lhs::dense_offsets(a.len() / rhs.k(), rhs.k()), rhs, c);
 }
 
 /// The `cols × rows` transpose of a dense `rows × cols` matrix.
@@ -250,7 +256,7 @@ fn forward(x: &Inputs, keep: f64, seed: u64) -> (Vec<f32>, Vec<f32>) {
                 .iter_mut()
                 .zip(weights.iter())
                 .for_each(|(m, w)| *m *= w);
-            block.copy_from_slice(&dense_product(&dropped, &x.dims.pack(v, t, lk)));
+            dense_product_into(&dropped, &x.dims.pack(v, t, lk), block);
         });
     (merge_heads(&blocks, &x.dims, lq), weights)
 }
@@ -298,10 +304,7 @@ fn backward(x: &Inputs, weights: &[f32], dy: &[f32], keep: f64, seed: u64) -> [V
             let dropped: Vec<f32> = w.iter().zip(&factors).map(|(w, m)| w * m).collect();
             // dv = dropped weightsᵀ · dy; d(dropped) = dy · vᵀ.
             let dy_rows = dims.rows(t, lq);
-            dv.copy_from_slice(&dense_product(
-                &transposed(&dropped, lq, lk),
-                &dims.pack(dy, t, lq),
-            ));
+            dense_product_into(&transposed(&dropped, lq, lk), &dims.pack(dy, t, lq), dv);
             let mut ds = product(dy, &dy_rows, &dims.pack_transposed(v, t, lk));
             // Through the dropout and the softmax, with the score scale folded in.
             let scale = dims.scale();
@@ -316,11 +319,8 @@ fn backward(x: &Inputs, weights: &[f32], dy: &[f32], keep: f64, seed: u64) -> [V
                     .zip(w)
                     .for_each(|(g, w)| *g = w * (*g - dot) * scale);
             }
-            dq.copy_from_slice(&dense_product(&ds, &dims.pack(k, t, lk)));
-            dk.copy_from_slice(&dense_product(
-                &transposed(&ds, lq, lk),
-                &dims.pack(q, t, lq),
-            ));
+            dense_product_into(&ds, &dims.pack(k, t, lk), dq);
+            dense_product_into(&transposed(&ds, lq, lk), &dims.pack(q, t, lq), dk);
         });
     [
         merge_heads(&dq, &dims, lq),

@@ -21,7 +21,7 @@ use burn::tensor::{DType, Tensor, TensorData};
 use rayon::prelude::*;
 
 use crate::channels_last::{contiguous_f32, f32_tensor};
-use crate::dropout::{drops_on_flex, mask_seed, scaled_keep_mask};
+use crate::dropout::{flex_mask, scaled_keep_mask};
 
 use super::transformer::LAYER_NORM_EPSILON;
 
@@ -50,17 +50,20 @@ pub fn residual_norm(
     branch: Tensor<3>,
 ) -> Tensor<3> {
     let device = x.device();
-    let fusable = drops_on_flex(dropout, &device)
-        && x.dtype() == DType::F32
-        && branch.dtype() == DType::F32
-        && x.dims() == branch.dims();
-    let beta = norm.beta.as_ref().map(|b| b.val());
-    let (Some(beta), true) = (beta, fusable) else {
+    let fusable =
+        x.dtype() == DType::F32 && branch.dtype() == DType::F32 && x.dims() == branch.dims();
+    // The mask seed is drawn only when the op runs (the fallback's dropout draws its own).
+    let fused = norm
+        .beta
+        .as_ref()
+        .filter(|_| fusable)
+        .and_then(|beta| flex_mask(dropout, &device).map(|mask| (beta.val(), mask)));
+    let Some((beta, (keep, seed))) = fused else {
         return norm.forward(x + crate::dropout::dropout(dropout, branch));
     };
     let shape = x.shape();
     let [b, l, d] = x.dims();
-    let mask = scaled_keep_mask(b * l * d, 1.0 - dropout.prob, mask_seed(&device));
+    let mask = scaled_keep_mask(b * l * d, keep, seed);
     let mask = Tensor::<2>::from_data(TensorData::new(mask, [b * l, d]), &device);
     let rows = |t: Tensor<3>| t.reshape([b * l, d]).into_dispatch();
     let y = <burn::backend::Dispatch as ResidualNormOps>::zm_residual_norm(
@@ -117,8 +120,8 @@ fn normalize(
                 {
                     *s = x + m * b;
                 }
-                let mean = lane_sums(s, |v| [v, 0.0])[0] / d as f32;
-                let var = lane_sums(s, |v| [(v - mean) * (v - mean), 0.0])[0] / d as f32;
+                let mean = lane_sum(s, |v| v) / d as f32;
+                let var = lane_sum(s, |v| (v - mean) * (v - mean)) / d as f32;
                 *inv = 1.0 / (var + epsilon).sqrt();
                 for (((y, s), &g), &b) in y[row].iter_mut().zip(s).zip(gamma).zip(beta) {
                     *s = (*s - mean) * *inv;
@@ -178,9 +181,9 @@ fn forward(
 /// adds, four times slower than the rest of the pass).
 const LANES: usize = 16;
 
-/// The sums over `values` of both components of `f(value)`.
-fn lane_sums(values: &[f32], f: impl Fn(f32) -> [f32; 2]) -> [f32; 2] {
-    lane_sums_of(values.len(), |j| f(values[j]))
+/// `Σ f(value)` over `values`.
+fn lane_sum(values: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    lane_sums_of(values.len(), |j| [f(values[j]), 0.0])[0]
 }
 
 /// `Σ_j f(j)` of both components for `j < len`, in a fixed order (lanes, then across them).

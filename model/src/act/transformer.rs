@@ -13,7 +13,7 @@ use super::bias_relu_dropout::bias_relu_dropout;
 use super::config::{ActConfig, FeedForwardActivation};
 use super::init::{WeightInit, linear};
 use super::residual_norm::residual_norm;
-use crate::dropout::{drops_on_flex, mask_seed};
+use crate::dropout::flex_mask;
 use crate::row_linear;
 
 /// `x + pos`, broadcasting a `[1, L, D]` table over the batch.
@@ -51,16 +51,18 @@ impl FeedForward {
 
     /// `[B, L, D] → [B, L, D]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let device = x.device();
-        let bias = self.linear1.bias.as_ref().map(|b| b.val());
-        if let (Some(bias), FeedForwardActivation::Relu, true) =
-            (bias, self.activation, drops_on_flex(&self.dropout, &device))
-        {
+        let relu_bias = match self.activation {
+            FeedForwardActivation::Relu => self.linear1.bias.as_ref().map(|b| b.val()),
+            FeedForwardActivation::Gelu => None,
+        };
+        // The mask seed is drawn only when the op runs (the fallback's dropout draws its own).
+        let fused = relu_bias
+            .and_then(|bias| flex_mask(&self.dropout, &x.device()).map(|mask| (bias, mask)));
+        if let Some((bias, (keep, seed))) = fused {
             // Training on flex: the bias, ReLU and dropout as one op (`bias_relu_dropout`).
             let h = row_linear::forward_no_bias(self.linear1.weight.val(), x);
             let [b, l, n] = h.dims();
-            let keep = 1.0 - self.dropout.prob;
-            let h = bias_relu_dropout(h.reshape([b * l, n]), bias, keep, mask_seed(&device));
+            let h = bias_relu_dropout(h.reshape([b * l, n]), bias, keep, seed);
             return row_linear::forward(&self.linear2, h.reshape([b, l, n]));
         }
         let h = self.linear1.forward(x);
