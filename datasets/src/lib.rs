@@ -1,16 +1,11 @@
-//! Poses, camera conventions, the EPIC-KITCHENS / EPIC-Fields / hand readers, curation into a
+//! The EPIC-KITCHENS / EPIC-Fields / hand readers, curation into a
 //! training dataset, action representations, the on-disk dataset format and the synthetic
 //! human-video generator.
 
-pub mod action;
-pub mod camera;
 pub mod curate;
 pub mod epic;
 pub mod error;
 pub mod format;
 pub mod hands;
-pub mod pose;
-pub mod render;
-pub mod scene;
 pub mod synth;
 pub mod taxonomy;

@@ -1,8 +1,8 @@
 //! The curated dataset format: write, reopen lazily, verify checksums, refuse damage.
 
 use image::RgbImage;
-use zm_datasets::action::ActionRepr;
-use zm_datasets::camera::Intrinsics;
+use zm_core::action::ActionRepr;
+use zm_core::camera::Intrinsics;
 use zm_datasets::format::{
     ClipInfo, DatasetReader, DatasetSpec, DatasetWriter, ROW_GROUP_ROWS, SampleRow,
 };

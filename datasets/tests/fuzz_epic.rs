@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use zm_datasets::camera::Intrinsics;
+use zm_core::camera::Intrinsics;
 use zm_datasets::epic::{
     ClassEntry, EpicFields, Narration, SparsePoint, frame_to_timestamp, read_annotations,
     read_classes, read_epic_fields, write_annotations, write_classes, write_epic_fields,

@@ -1,8 +1,8 @@
 //! [`Chunk`]: one prediction, decoded into absolute wrist poses in the current camera frame.
 
 use serde::Serialize;
-use zm_datasets::action::{Action, ActionRepr};
-use zm_datasets::pose::{Pose, euler_xyz, rotation_vector};
+use zm_core::action::{Action, ActionRepr};
+use zm_core::pose::{Pose, euler_xyz, rotation_vector};
 
 /// A predicted chunk.
 #[derive(Debug, Clone, PartialEq)]

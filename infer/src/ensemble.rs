@@ -15,7 +15,7 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 /// One future step's running average.
 #[derive(Debug, Clone)]

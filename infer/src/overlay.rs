@@ -8,8 +8,8 @@ use std::path::Path;
 use image::{Rgb, RgbImage};
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
-use zm_datasets::camera::Intrinsics;
-use zm_datasets::pose::Pose;
+use zm_core::camera::Intrinsics;
+use zm_core::pose::Pose;
 
 use crate::draw::{self, Px};
 use crate::error::InferError;

@@ -15,8 +15,8 @@ use std::sync::{Mutex, PoisonError};
 
 use burn::tensor::Device;
 use image::RgbImage;
-use zm_datasets::action::ActionRepr;
-use zm_datasets::pose::Pose;
+use zm_core::action::ActionRepr;
+use zm_core::pose::Pose;
 use zm_model::checkpoint::{CheckpointError, Normalization};
 
 use crate::checkpoint::{Arch, CheckpointFormat, LoadedNetwork, load_network};

@@ -4,8 +4,8 @@
 use burn::tensor::Device;
 use image::{Rgb, RgbImage};
 use nalgebra::{Translation3, UnitQuaternion};
-use zm_datasets::action::ActionRepr;
-use zm_datasets::pose::Pose;
+use zm_core::action::ActionRepr;
+use zm_core::pose::Pose;
 use zm_infer::embedded::policy_from_static;
 use zm_infer::{InferError, LoadOptions, Policy};
 use zm_model::act::{Act, ActConfig};

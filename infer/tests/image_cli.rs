@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use burn::tensor::Device;
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_model::act::{Act, ActConfig};
 use zm_model::checkpoint::{
     CheckpointMeta, FORMAT_VERSION, FeatureStats, ImageSize, Normalization, PolicyConfig, save_act,

@@ -9,8 +9,8 @@ use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
 use image::{Rgb, RgbImage};
 use nalgebra::{Translation3, UnitQuaternion};
-use zm_datasets::action::ActionRepr;
-use zm_datasets::pose::Pose;
+use zm_core::action::ActionRepr;
+use zm_core::pose::Pose;
 use zm_infer::{Arch, CheckpointFormat, InferError, LoadOptions, Policy, ResizeRule};
 use zm_model::act::{Act, ActConfig, ActObservation};
 use zm_model::checkpoint::{

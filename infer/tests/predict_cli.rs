@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 
 use burn::tensor::Device;
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_infer::Network;
 use zm_infer::checkpoint::load_network;
 use zm_model::checkpoint::{

@@ -18,7 +18,7 @@ use burn::module::Module;
 use burn::store::ModuleRecord;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 
 use crate::act::{Act, ActConfig};
 use crate::diffusion::{DiffusionConfig, DiffusionPolicy};

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_model::act::{Act, ActConfig, ActObservation};
 use zm_model::checkpoint::{
     self, CheckpointError, CheckpointMeta, FeatureStats, ImageSize, Normalization, PolicyConfig,

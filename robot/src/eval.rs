@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use nalgebra::Point3;
 use serde::Serialize;
-use zm_datasets::action::{ActionRepr, DEFAULT_CHUNK};
-use zm_datasets::synth::SynthSkill;
+use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
+use zm_world::skill::SynthSkill;
 
 use crate::executor::{EpisodeReport, ExecError, Executor, ExecutorConfig, Outcome, Stage};
 use crate::frames::Retargeting;

@@ -11,7 +11,7 @@ use std::fmt;
 use image::RgbImage;
 use nalgebra::Point3;
 use serde::Serialize;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use crate::frames::Retargeting;
 use crate::grasp::affordance::lift_pixel;

@@ -9,9 +9,9 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Matrix4, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use zm_datasets::camera::Intrinsics;
-use zm_datasets::pose::Pose;
-use zm_datasets::synth::hand_model::GRASP_POINT;
+use zm_core::camera::Intrinsics;
+use zm_core::pose::Pose;
+use zm_world::hand::GRASP_POINT;
 
 /// A transform as a calibration file writes it: either a translation with a `[w, x, y, z]`
 /// quaternion, or a row-major 4×4 homogeneous matrix (what most hand-eye tools print).
@@ -263,7 +263,7 @@ impl Retargeting {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use zm_datasets::pose::from_euler_xyz;
+    use zm_core::pose::from_euler_xyz;
 
     fn some_pose(t: [f64; 3], rpy: [f64; 3]) -> Pose {
         Pose::from_parts(Translation3::from(Vector3::from(t)), from_euler_xyz(rpy))

@@ -4,9 +4,9 @@
 
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::shape::Cuboid;
-use zm_datasets::pose::Pose;
-use zm_datasets::render::{Material, Mesh, Texture};
-use zm_datasets::scene::labels;
+use zm_core::pose::Pose;
+use zm_world::render::{Material, Mesh, Texture};
+use zm_world::scene::labels;
 
 /// Dimensions in metres. The fingertips lie at `z = tip`, the fingers run back to
 /// `z = tip − finger_length`, and the palm continues behind them.

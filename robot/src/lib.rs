@@ -14,9 +14,7 @@
 //! - [`log`]: the MCAP episode log (Foxglove JSON schemas).
 //! - [`bridge`]: [`bridge::BridgeRobot`] over a line-delimited JSON TCP protocol.
 //! - [`eval`]: seeded simulated trials, Wilson interval, failures by stage.
-//! - [`ablate`]: the paper's ablation table, trained and evaluated from one command.
 
-pub mod ablate;
 pub mod bridge;
 pub mod eval;
 pub mod executor;

@@ -9,10 +9,8 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use zm_datasets::action::{ActionRepr, DEFAULT_CHUNK};
+use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
 
-use zm_robot::ablate::report::{markdown, update_readme};
-use zm_robot::ablate::{AblateOptions, run_ablation};
 use zm_robot::bridge::{BridgeConfig, BridgeRobot};
 use zm_robot::eval::{PolicyChoice, SimEpisode, evaluate, run_sim_episode};
 use zm_robot::executor::{Executor, ExecutorConfig};
@@ -165,40 +163,6 @@ enum Command {
     },
     /// Print a log's topics, message counts and metadata.
     Inspect { file: PathBuf },
-    /// The paper's ablations in the sim: train every policy on synthetic human video, deploy
-    /// each zero-shot, write results.{md,json,png} and the commands that re-run every cell.
-    /// Rerunning in the same --out reuses (and resumes) what is there.
-    Ablate {
-        /// Skills, comma-separated (the synthetic ones: slide_opening, slide_closing,
-        /// hinge_opening, hinge_closing).
-        #[arg(
-            long,
-            value_delimiter = ',',
-            default_value = "slide_opening,hinge_opening"
-        )]
-        skills: Vec<String>,
-        /// Trials per cell (default 50; 2 with --quick).
-        #[arg(long)]
-        trials: Option<usize>,
-        /// Seed of the synthetic video, the training and the trials.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder: data/, policies/, eval/, results.{md,json,png}.
-        #[arg(long, default_value = "out/ablate")]
-        out: PathBuf,
-        /// Synthetic clips per skill (default 40; 6 with --quick).
-        #[arg(long)]
-        clips: Option<usize>,
-        /// Training epochs per policy (default 2; 1 with --quick).
-        #[arg(long)]
-        epochs: Option<usize>,
-        /// A small smoke version (a few training steps, 2 trials): checks the pipeline runs.
-        #[arg(long)]
-        quick: bool,
-        /// Also replace the "Results" section of this README with the table.
-        #[arg(long)]
-        readme: Option<PathBuf>,
-    },
 }
 
 fn image_size(text: &str) -> Result<[u32; 2]> {
@@ -378,57 +342,6 @@ fn run(cli: Cli) -> Result<()> {
             );
             episode_log.finish(meta)?;
             out(&serde_json::to_string_pretty(&report)?)
-        }
-        Command::Ablate {
-            skills,
-            trials,
-            seed,
-            out: out_dir,
-            clips,
-            epochs,
-            quick,
-            readme,
-        } => {
-            let skills = skills
-                .iter()
-                .map(|s| skill_from_task(s).map_err(anyhow::Error::from))
-                .collect::<Result<Vec<_>>>()?;
-            let base = if quick {
-                AblateOptions::quick(skills, seed, out_dir)
-            } else {
-                AblateOptions::full(skills, seed, out_dir)
-            };
-            let mut options = AblateOptions {
-                trials: trials.unwrap_or(base.trials),
-                clips: clips.unwrap_or(base.clips),
-                ..base
-            };
-            if let Some(e) = epochs {
-                options.budget.epochs = e;
-            }
-            let results = run_ablation(&options)?;
-            let md = options.out.join("results.md");
-            if let Some(readme) = readme {
-                let mut regenerate = format!(
-                    "cargo run --release -p zm-robot -- ablate --skills {} --trials {} --seed {} --out {}",
-                    options
-                        .skills
-                        .iter()
-                        .map(|s| s.name())
-                        .collect::<Vec<_>>()
-                        .join(","),
-                    options.trials,
-                    options.seed,
-                    options.out.display()
-                );
-                if quick {
-                    regenerate.push_str(" --quick");
-                }
-                regenerate.push_str(&format!(" --readme {}", readme.display()));
-                update_readme(&readme, &results, &regenerate)?;
-            }
-            out(&markdown(&results))?;
-            out(&format!("written: {}", md.display()))
         }
         Command::Inspect { file } => {
             let summary = read_back(&file)?;

@@ -7,9 +7,9 @@
 //! through [`crate::trained_policy::TrainedPolicy`].
 
 use image::RgbImage;
-use zm_datasets::action::{Action, ActionRepr, DEFAULT_CHUNK};
-use zm_datasets::pose::Pose;
-use zm_datasets::scene::Joint;
+use zm_core::action::{Action, ActionRepr, DEFAULT_CHUNK};
+use zm_core::pose::Pose;
+use zm_world::scene::Joint;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
@@ -180,7 +180,7 @@ impl ActionPolicy for ScriptedPolicy {
 mod tests {
     use super::*;
     use nalgebra::{Point3, Vector3};
-    use zm_datasets::scene::JointKind;
+    use zm_world::scene::JointKind;
 
     fn image() -> RgbImage {
         RgbImage::new(4, 4)

@@ -2,9 +2,9 @@
 //! and the observations it returns.
 
 use image::RgbImage;
-use zm_datasets::camera::Intrinsics;
-use zm_datasets::pose::Pose;
-use zm_datasets::render::{DepthMap, LabelMap};
+use zm_core::camera::Intrinsics;
+use zm_core::pose::Pose;
+use zm_world::render::{DepthMap, LabelMap};
 
 /// The arm's state.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,7 +10,7 @@
 use nalgebra::{Point3, Vector3};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use crate::kinematics::{ArmModel, IkError, IkOptions};
 

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use image::RgbImage;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 use zm_infer::{LoadOptions, Policy};
 
 use crate::policy::{ChunkPolicy, PolicyError};

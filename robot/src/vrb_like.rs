@@ -13,8 +13,8 @@ use image::RgbImage;
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use zm_datasets::camera::Intrinsics;
-use zm_datasets::pose::Pose;
+use zm_core::camera::Intrinsics;
+use zm_core::pose::Pose;
 
 use crate::policy::{ChunkPolicy, PolicyError};
 

@@ -8,8 +8,8 @@ use std::thread;
 use std::time::Duration;
 
 use nalgebra::Point3;
-use zm_datasets::action::{ActionRepr, DEFAULT_CHUNK};
-use zm_datasets::synth::SynthSkill;
+use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
+use zm_world::skill::SynthSkill;
 use zm_robot::bridge::{BridgeConfig, BridgeRobot, ServeEnd, serve_connection};
 use zm_robot::executor::{Executor, ExecutorConfig, Outcome};
 use zm_robot::frames::Retargeting;

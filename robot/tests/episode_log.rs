@@ -5,8 +5,8 @@
 use std::collections::BTreeMap;
 
 use image::RgbImage;
-use zm_datasets::pose::Pose;
-use zm_datasets::synth::SynthSkill;
+use zm_core::pose::Pose;
+use zm_world::skill::SynthSkill;
 use zm_robot::eval::{PolicyChoice, SimEpisode, run_sim_episode};
 use zm_robot::executor::{Executor, ExecutorConfig, Outcome, Stage};
 use zm_robot::frames::Retargeting;

@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use zm_datasets::synth::SynthSkill;
+use zm_world::skill::SynthSkill;
 use zm_robot::eval::{PolicyChoice, SimEpisode, evaluate};
 
 fn rate(skill: SynthSkill, policy: PolicyChoice, trials: usize) -> (usize, [f64; 2], usize) {

@@ -1,7 +1,6 @@
 //! The crate's integration tests, one module per concern, linked into one test binary so a
 //! workspace test run links a few binaries rather than dozens.
 
-mod ablate;
 mod bridge;
 mod episode_log;
 mod eval;

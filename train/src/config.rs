@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_model::act::ActConfig;
 use zm_model::diffusion::{DiffusionConfig, EmaConfig};
 

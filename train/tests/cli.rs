@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use common::*;
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 
 fn dataset(root: &Path, spec: &TinySpec) -> String {
     let dir = root.join("data");

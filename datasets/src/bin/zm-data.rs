@@ -8,7 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_datasets::curate::{CurateOptions, curate};
 use zm_datasets::epic::read_epic_fields;
 use zm_datasets::format::DatasetReader;

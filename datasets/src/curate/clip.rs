@@ -14,7 +14,7 @@ use crate::epic::{EpicFields, Narration, frame_file_name, frame_path};
 use crate::format::{ClipInfo, DatasetError, DatasetWriter, SampleRow};
 use crate::hands::wrist::{NoWrist, WristPose, wrist_pose};
 use crate::hands::{CONTACT_FURNITURE, CONTACT_PORTABLE, read_hands};
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 /// How many neighbours on each side the jump filter compares a frame with.
 const JUMP_RADIUS: usize = 3;
@@ -244,7 +244,7 @@ fn metric(t_cw: &Pose, scale: f64) -> Pose {
 
 fn clip_info(narration: &Narration, video: &VideoContext<'_>, options: &CurateOptions) -> ClipInfo {
     let camera = video.fields.map(|f| f.camera).unwrap_or_else(|| {
-        crate::camera::Intrinsics::pinhole(456, 256, 250.0, 250.0, 228.0, 128.0)
+        zm_core::camera::Intrinsics::pinhole(456, 256, 250.0, 250.0, 228.0, 128.0)
     });
     ClipInfo {
         clip_index: 0,

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::action::{ActionRepr, DEFAULT_CHUNK};
+use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
 use crate::format::DEFAULT_IMAGE_SIZE;
 use crate::hands::wrist::WristConvention;
 

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Isometry3, Translation3};
 
 use super::scale::median;
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 /// One kept frame.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,7 +8,7 @@ use std::str::FromStr;
 
 use csv::ByteRecord;
 
-use super::atomic::write_atomically;
+use zm_core::atomic::write_atomically;
 use crate::error::{ReadError, read_file};
 
 /// The field name used for problems that belong to a whole row rather than one column.

@@ -10,11 +10,11 @@ use std::path::Path;
 use nalgebra::{Point2, Point3};
 use serde::{Deserialize, Serialize};
 
-use super::atomic::write_atomically;
+use zm_core::atomic::write_atomically;
 use super::fields_json;
-use crate::camera::Intrinsics;
+use zm_core::camera::Intrinsics;
 use crate::error::{ReadError, read_file};
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 /// One EPIC-Fields file.
 #[derive(Debug, Clone, PartialEq)]
@@ -254,7 +254,7 @@ fn median(values: &mut [f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::{pose_from_colmap, pose_to_colmap};
+    use zm_core::pose::{pose_from_colmap, pose_to_colmap};
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
     use std::path::PathBuf;
 

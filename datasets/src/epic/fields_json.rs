@@ -15,8 +15,8 @@ use serde::ser::{Serialize, SerializeMap, Serializer};
 
 use super::fields::{EpicFields, SparsePoint};
 use super::frames::{frame_name, parse_frame_name};
-use crate::camera::Intrinsics;
-use crate::pose::{Pose, pose_from_colmap, pose_to_colmap};
+use zm_core::camera::Intrinsics;
+use zm_core::pose::{Pose, pose_from_colmap, pose_to_colmap};
 
 /// How far from 1 a stored quaternion's norm may be. COLMAP writes unit quaternions at full
 /// precision; a norm off by more than this means the numbers were damaged, not rounded.

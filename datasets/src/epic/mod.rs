@@ -7,7 +7,6 @@
 //! file atomically and writes what its reader reads back unchanged.
 
 pub mod annotations;
-mod atomic;
 pub mod classes;
 mod csv_table;
 pub mod fields;

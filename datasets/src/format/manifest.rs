@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use super::DatasetError;
 use super::stats::FeatureStats;
-use crate::action::ActionRepr;
-use crate::camera::Intrinsics;
+use zm_core::action::ActionRepr;
+use zm_core::camera::Intrinsics;
 use crate::taxonomy::Skill;
 
 /// Bumped whenever the layout or the meaning of a column changes.

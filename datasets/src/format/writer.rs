@@ -18,7 +18,7 @@ use parquet::file::properties::WriterProperties;
 use super::manifest::{ClipInfo, DatasetStats, MANIFEST_FILE, Manifest, SAMPLES_FILE};
 use super::stats::StatsAccumulator;
 use super::{DatasetError, FORMAT_VERSION, sha256_file};
-use crate::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use crate::taxonomy::Skill;
 
 /// Rows per parquet row group: the unit the lazy reader loads.

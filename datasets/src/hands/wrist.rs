@@ -14,7 +14,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{CONTACT_ABSENT, CONTACT_FURNITURE, CONTACT_PORTABLE, FrameHands, Hand, Side};
-use crate::pose::{Pose, euler_xyz, pose_from_matrix};
+use zm_core::pose::{Pose, euler_xyz, pose_from_matrix};
 
 /// A wrist farther than this from the camera is a failed reconstruction (official code).
 pub const MAX_WRIST_DISTANCE_M: f64 = 2.0;

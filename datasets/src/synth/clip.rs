@@ -7,15 +7,15 @@ use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::camera_motion::{HeadMotion, gaussian_vector};
+use zm_world::camera_motion::{HeadMotion, gaussian_vector};
 use super::hand_model::{GRASP_POINT, HandModel};
-use super::motion::{interpolate_pose, min_jerk, min_jerk_between};
+use zm_world::motion::{interpolate_pose, min_jerk, min_jerk_between};
 use super::skill::{NarrationWords, SynthSkill};
 use super::{SynthConfig, SynthError};
-use crate::camera::Intrinsics;
+use zm_core::camera::Intrinsics;
 use crate::hands::{CONTACT_FURNITURE, CONTACT_NONE, Hand};
-use crate::pose::Pose;
-use crate::scene::{Kitchen, KitchenState, PartKind};
+use zm_core::pose::Pose;
+use zm_world::scene::{Kitchen, KitchenState, PartKind};
 
 /// Everything about one frame of a clip's video, before rendering.
 #[derive(Debug, Clone, PartialEq)]
@@ -359,30 +359,6 @@ fn random_head<R: Rng + ?Sized>(
     let clearance = keys.iter().fold(f64::MIN, sweep);
     let base = egocentric_eye(rng, &reference, clearance);
     HeadMotion::random(rng, base, frames)
-}
-
-/// Where a person's eyes are when working at `reference` (world frame, z up, the furniture's
-/// fronts facing +y): 0.4–0.65 m above it, 0.5–0.8 m away, a little to the right
-/// (bearing 0.1–0.45 rad towards +x), and at least at `clearance_y` in front. The simulator
-/// places its camera by the same rule, as the paper places its camera at an egocentric-like
-/// vantage point.
-pub fn egocentric_eye<R: Rng + ?Sized>(
-    rng: &mut R,
-    reference: &Point3<f64>,
-    clearance_y: f64,
-) -> Point3<f64> {
-    let height = (reference.z + rng.random_range(0.4..0.65)).clamp(0.9, 1.75);
-    let distance = rng.random_range(0.5..0.8f64);
-    let across = (distance.powi(2) - (height - reference.z).powi(2))
-        .max(0.0)
-        .sqrt()
-        .max(0.15);
-    let bearing = rng.random_range(0.1..0.45f64);
-    Point3::new(
-        reference.x + across * bearing.sin(),
-        (reference.y + across * bearing.cos()).max(clearance_y),
-        height,
-    )
 }
 
 /// The elbow: a forearm length back from the wrist, bent towards the right shoulder.

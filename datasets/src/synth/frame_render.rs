@@ -9,8 +9,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::clip::ClipPlan;
-use crate::render::{self, Frame, texture::hash2};
-use crate::scene::labels::{self, LabelKind};
+use zm_world::render::{self, Frame, texture::hash2};
+use zm_world::scene::labels::{self, LabelKind};
 
 /// A rendered frame, ready to write.
 #[derive(Debug, Clone)]
@@ -103,25 +103,9 @@ fn sample_points(
             continue;
         }
         if let Some(p) = frame.camera_point(x, y) {
-            let noise = super::camera_motion::gaussian_vector(rng, 0.003);
+            let noise = zm_world::camera_motion::gaussian_vector(rng, 0.003);
             out.push((t_wc * p + noise, frame.rgb.get_pixel(x, y).0));
         }
     }
     out
-}
-
-/// Exposure, lens vignetting and per-pixel sensor noise (a hash of the pixel and `seed`, so it is
-/// deterministic and cheap).
-pub fn camera_effects(rgb: &mut RgbImage, exposure: f32, seed: u64) {
-    let (w, h) = (rgb.width() as f32, rgb.height() as f32);
-    let salt = (seed >> 1) as i64;
-    for (x, y, pixel) in rgb.enumerate_pixels_mut() {
-        let (dx, dy) = ((x as f32 + 0.5) / w - 0.5, (y as f32 + 0.5) / h - 0.5);
-        let vignette = 1.0 - 0.35 * (dx * dx + dy * dy);
-        let noise = 6.0 * (hash2(i64::from(x) ^ salt, i64::from(y)) - 0.5);
-        for c in pixel.0.iter_mut() {
-            let v = f32::from(*c) * exposure * vignette + noise;
-            *c = v.clamp(0.0, 255.0) as u8;
-        }
-    }
 }

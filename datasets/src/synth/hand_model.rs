@@ -11,13 +11,11 @@ use rand::Rng;
 
 use crate::hands::JOINT_COUNT;
 use crate::hands::wrist::hand_to_gripper_axes;
-use crate::pose::Pose;
-use crate::render::{Material, Mesh, Rgb, Texture};
-use crate::scene::labels;
+use zm_core::pose::Pose;
+use zm_world::render::{Material, Mesh, Rgb, Texture};
+use zm_world::scene::labels;
 
-/// Where a closed power grasp holds a bar, in the wrist frame: inside the curled fingers, on the
-/// palm side, at knuckle distance.
-pub const GRASP_POINT: [f64; 3] = [0.0, -0.03, 0.075];
+pub use zm_world::hand::GRASP_POINT;
 
 /// One person's hand.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,19 +1,17 @@
 //! `zm-data synth`: synthetic egocentric "human video" in the raw EPIC formats, so that the real
 //! readers and the curation run end to end without EPIC-KITCHENS.
 //!
-//! Each clip is one video: a random kitchen ([`crate::scene`]), a right hand that reaches for a
+//! Each clip is one video: a random kitchen ([`zm_world::scene`]), a right hand that reaches for a
 //! drawer or cupboard handle, grasps it and slides or swings the part, filmed by a shaky head
-//! camera and rendered by [`crate::render`]. The hand files carry detector-like noise, the
+//! camera and rendered by [`zm_world::render`]. The hand files carry detector-like noise, the
 //! EPIC-Fields file an unknown per-video scale and a few unregistered frames, and
 //! `synth_truth.json` the noise-free metric truth. Output is deterministic in the seed and
 //! written atomically (built in a temporary folder beside the target, then renamed).
 
-pub mod camera_motion;
 pub mod clip;
 pub mod detector;
 pub mod frame_render;
 pub mod hand_model;
-pub mod motion;
 pub mod skill;
 pub mod truth;
 pub mod writer;
@@ -32,7 +30,7 @@ pub use skill::{SynthSkill, UnknownSynthSkill};
 pub use truth::{ClipTruth, SynthTruth, VideoTruth, read_truth};
 
 use crate::epic::SparsePoint;
-use crate::scene::KitchenConfig;
+use zm_world::scene::KitchenConfig;
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

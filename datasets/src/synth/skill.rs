@@ -1,24 +1,12 @@
-//! The four articulated-furniture skills the generator can film, and how EPIC would narrate them.
-
-use std::fmt;
-use std::str::FromStr;
+//! How EPIC annotators narrate the skills the generator films: the annotation row's words and
+//! EPIC-100 class ids.
 
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 
 use crate::epic::ClassEntry;
-use crate::scene::PartKind;
 use crate::taxonomy::Skill;
-
-/// A skill the generator can film. Its name is the taxonomy's snake_case skill name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SynthSkill {
-    SlideOpening,
-    SlideClosing,
-    HingeOpening,
-    HingeClosing,
-}
+use zm_world::scene::PartKind;
+pub use zm_world::skill::{SynthSkill, UnknownSynthSkill};
 
 /// EPIC-100 class ids of the verbs and nouns the generator narrates with.
 pub const VERB_OPEN: u32 = 3;
@@ -36,69 +24,38 @@ pub struct NarrationWords {
     pub noun_class: u32,
 }
 
-impl SynthSkill {
-    pub const ALL: [SynthSkill; 4] = [
-        SynthSkill::SlideOpening,
-        SynthSkill::SlideClosing,
-        SynthSkill::HingeOpening,
-        SynthSkill::HingeClosing,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            SynthSkill::SlideOpening => "slide_opening",
-            SynthSkill::SlideClosing => "slide_closing",
-            SynthSkill::HingeOpening => "hinge_opening",
-            SynthSkill::HingeClosing => "hinge_closing",
+/// A narration as EPIC annotators would write it, with EPIC-100 class ids. Cupboard doors are
+/// narrated either as the cupboard or as the door, which EPIC folds into the cupboard class.
+pub fn narrate<R: Rng + ?Sized>(skill: SynthSkill, rng: &mut R) -> NarrationWords {
+    let (verb, verb_class) = if skill.opens() {
+        ("open", VERB_OPEN)
+    } else {
+        ("close", VERB_CLOSE)
+    };
+    let (noun, phrase) = match skill.part_kind() {
+        PartKind::Drawer => ("drawer", *pick(rng, &["drawer", "drawer", "the drawer"])),
+        PartKind::Door => {
+            let noun = *pick(rng, &["cupboard", "cupboard", "door"]);
+            (
+                noun,
+                if noun == "door" {
+                    "cupboard door"
+                } else {
+                    "cupboard"
+                },
+            )
         }
-    }
-
-    /// The kind of part the skill moves.
-    pub fn part_kind(self) -> PartKind {
-        match self {
-            SynthSkill::SlideOpening | SynthSkill::SlideClosing => PartKind::Drawer,
-            SynthSkill::HingeOpening | SynthSkill::HingeClosing => PartKind::Door,
-        }
-    }
-
-    /// Whether the part ends more open than it starts.
-    pub fn opens(self) -> bool {
-        matches!(self, SynthSkill::SlideOpening | SynthSkill::HingeOpening)
-    }
-
-    /// A narration as EPIC annotators would write it, with EPIC-100 class ids. Cupboard doors are
-    /// narrated either as the cupboard or as the door, which EPIC folds into the cupboard class.
-    pub fn narrate<R: Rng + ?Sized>(self, rng: &mut R) -> NarrationWords {
-        let (verb, verb_class) = if self.opens() {
-            ("open", VERB_OPEN)
-        } else {
-            ("close", VERB_CLOSE)
-        };
-        let (noun, phrase) = match self.part_kind() {
-            PartKind::Drawer => ("drawer", *pick(rng, &["drawer", "drawer", "the drawer"])),
-            PartKind::Door => {
-                let noun = *pick(rng, &["cupboard", "cupboard", "door"]);
-                (
-                    noun,
-                    if noun == "door" {
-                        "cupboard door"
-                    } else {
-                        "cupboard"
-                    },
-                )
-            }
-        };
-        let noun_class = match self.part_kind() {
-            PartKind::Drawer => NOUN_DRAWER,
-            PartKind::Door => NOUN_CUPBOARD,
-        };
-        NarrationWords {
-            narration: format!("{verb} {phrase}"),
-            verb,
-            verb_class,
-            noun,
-            noun_class,
-        }
+    };
+    let noun_class = match skill.part_kind() {
+        PartKind::Drawer => NOUN_DRAWER,
+        PartKind::Door => NOUN_CUPBOARD,
+    };
+    NarrationWords {
+        narration: format!("{verb} {phrase}"),
+        verb,
+        verb_class,
+        noun,
+        noun_class,
     }
 }
 
@@ -114,30 +71,6 @@ impl From<SynthSkill> for Skill {
             SynthSkill::HingeOpening => Skill::HingeOpening,
             SynthSkill::HingeClosing => Skill::HingeClosing,
         }
-    }
-}
-
-impl fmt::Display for SynthSkill {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-#[derive(Debug, thiserror::Error)]
-#[error(
-    "the generator cannot film skill '{0}' (it films slide_opening, slide_closing, hinge_opening, hinge_closing)"
-)]
-pub struct UnknownSynthSkill(pub String);
-
-impl FromStr for SynthSkill {
-    type Err = UnknownSynthSkill;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let wanted = s.trim().replace(['-', ' '], "_");
-        SynthSkill::ALL
-            .into_iter()
-            .find(|k| k.name().eq_ignore_ascii_case(&wanted))
-            .ok_or_else(|| UnknownSynthSkill(s.to_string()))
     }
 }
 
@@ -178,12 +111,10 @@ mod tests {
     use rand::SeedableRng;
 
     #[test]
-    fn names_parse_back_and_match_the_taxonomy() {
+    fn names_match_the_taxonomy() {
         for skill in SynthSkill::ALL {
-            assert_eq!(skill.name().parse::<SynthSkill>().ok(), Some(skill));
             assert_eq!(Skill::from(skill).name(), skill.name());
         }
-        assert!("pouring".parse::<SynthSkill>().is_err());
     }
 
     #[test]
@@ -192,7 +123,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         for skill in SynthSkill::ALL {
             for _ in 0..10 {
-                let words = skill.narrate(&mut rng);
+                let words = narrate(skill, &mut rng);
                 assert_eq!(
                     taxonomy.classify(&[words.verb], &[words.noun]),
                     Some(skill.into()),

@@ -9,8 +9,8 @@ use super::hand_model::GRASP_POINT;
 use super::*;
 use crate::epic::{frame_path, read_annotations, read_classes, read_epic_fields};
 use crate::hands::{CONTACT_FURNITURE, CONTACT_NONE, read_hands, wrist::hand_to_gripper_axes};
-use crate::render::{self, Mesh};
-use crate::scene::labels::{self, LabelKind};
+use zm_world::render::{self, Mesh};
+use zm_world::scene::labels::{self, LabelKind};
 
 fn small_config(seed: u64, clips: usize) -> SynthConfig {
     SynthConfig {
@@ -158,8 +158,8 @@ fn skills_move_their_part_the_right_way() {
             start - stop
         };
         let needed = match part.kind {
-            crate::scene::PartKind::Drawer => 0.5 * part.joint.range(),
-            crate::scene::PartKind::Door => 0.9,
+            zm_world::scene::PartKind::Drawer => 0.5 * part.joint.range(),
+            zm_world::scene::PartKind::Door => 0.9,
         };
         assert!(travel > needed, "{skill}: joint moved {start} -> {stop}");
         // The handle (and the hand holding it) moved with the part.
@@ -174,7 +174,7 @@ fn skills_move_their_part_the_right_way() {
         );
         assert_eq!(first.contact, CONTACT_NONE);
         assert_eq!(last.contact, CONTACT_FURNITURE);
-        if part.kind == crate::scene::PartKind::Drawer {
+        if part.kind == zm_world::scene::PartKind::Drawer {
             // A drawer slides along its axis without turning.
             let turn = first.state.position(plan.part) - last.state.position(plan.part);
             let moved =

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::skill::SynthSkill;
 use crate::error::{ReadError, read_file};
-use crate::pose::{Pose, pose_from_colmap, pose_to_colmap};
+use zm_core::pose::{Pose, pose_from_colmap, pose_to_colmap};
 
 /// The whole truth file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

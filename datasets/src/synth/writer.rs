@@ -14,7 +14,7 @@ use crate::epic::{
     self, EpicFields, Narration, SparsePoint, frame_file_name, frame_to_timestamp, video_frames_dir,
 };
 use crate::hands::{CONTACT_ABSENT, FrameHands, write_hands_json};
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 pub const ANNOTATIONS_DIR: &str = "annotations";
 pub const TRAIN_CSV: &str = "EPIC_100_train.csv";

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use nalgebra::{Translation3, Vector3};
-use zm_datasets::pose::{Pose, from_euler_xyz, from_rotation_vector};
+use zm_core::pose::{Pose, from_euler_xyz, from_rotation_vector};
 use zm_infer::embedded::policy_from_static;
 use zm_infer::preprocess::load_rgb;
 use zm_infer::{InferError, LoadOptions};

@@ -1,7 +1,7 @@
 //! Parsers of the comma-separated values of the command line.
 
 use nalgebra::{Translation3, Vector3};
-use zm_datasets::pose::{Pose, from_euler_xyz, from_rotation_vector};
+use zm_core::pose::{Pose, from_euler_xyz, from_rotation_vector};
 
 fn numbers<const N: usize>(text: &str, what: &str) -> Result<[f64; N], String> {
     let values: Vec<f64> = text

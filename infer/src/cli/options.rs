@@ -1,7 +1,7 @@
 //! Loading options shared by the commands that run a policy.
 
 use clap::{Args, ValueEnum};
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_infer::{InferError, LoadOptions, ResizeRule};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

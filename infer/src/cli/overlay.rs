@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use zm_datasets::camera::Intrinsics;
+use zm_core::camera::Intrinsics;
 use zm_infer::overlay::{OverlayStyle, default_intrinsics, draw_trajectory, read_camera_json};
 use zm_infer::preprocess::load_rgb;
 use zm_infer::{InferError, Policy};

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_infer::predict_file::predict_batch_file;
 use zm_infer::preprocess::load_rgb;
 use zm_infer::{InferError, LoadOptions, Policy};

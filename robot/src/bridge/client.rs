@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::protocol::{
     ClientMessage, PROTOCOL_VERSION, ServerMessage, WireGripperCommand, WirePose,

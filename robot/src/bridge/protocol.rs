@@ -35,7 +35,7 @@
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use crate::frames::IntrinsicsSpec;
 

@@ -25,7 +25,7 @@ use std::path::Path;
 
 use nalgebra::{Point2, Point3};
 use serde::Deserialize;
-use zm_datasets::scene::labels::{self, LabelKind};
+use zm_world::scene::labels::{self, LabelKind};
 
 use crate::robot::CameraFrame;
 

@@ -25,7 +25,7 @@ use parry3d_f64::query::PointQuery;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::cloud::SceneCloud;
 use super::{GraspCandidate, GraspOrigin, GraspSource, GraspSourceError};

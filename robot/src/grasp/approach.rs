@@ -4,7 +4,7 @@
 use nalgebra::{Point2, Point3};
 use parry3d_f64::query::{ShapeCastOptions, cast_shapes};
 use parry3d_f64::shape::TriMesh;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::GraspCandidate;
 use crate::gripper::GripperGeometry;
@@ -175,7 +175,7 @@ mod tests {
     use super::*;
     use crate::robot::DepthImage;
     use image::RgbImage;
-    use zm_datasets::camera::Intrinsics;
+    use zm_core::camera::Intrinsics;
 
     /// A wall 1 m ahead.
     fn wall() -> CameraFrame {

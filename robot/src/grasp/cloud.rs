@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 
 use nalgebra::{Point2, Point3, Vector3};
-use zm_datasets::camera::Intrinsics;
+use zm_core::camera::Intrinsics;
 
 use crate::robot::CameraFrame;
 

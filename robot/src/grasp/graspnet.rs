@@ -11,7 +11,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use npyz::{DType, NpyFile, Order, TypeChar};
-use zm_datasets::pose::{Pose, pose_from_matrix};
+use zm_core::pose::{Pose, pose_from_matrix};
 
 use super::cloud::SceneCloud;
 use super::{GraspCandidate, GraspOrigin, GraspSource, GraspSourceError};

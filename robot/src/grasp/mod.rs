@@ -16,7 +16,7 @@ pub use cloud::SceneCloud;
 pub use graspnet::{GraspGroupError, GraspGroupSource};
 pub use select::{SelectionMode, closest_equivalent, select_grasp};
 
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 /// Where a candidate came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]

@@ -2,7 +2,7 @@
 
 use nalgebra::{Point3, UnitQuaternion};
 use serde::Serialize;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::{GraspCandidate, GraspOrigin};
 

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use nalgebra::{Translation3, Vector3};
 use serde::{Deserialize, Serialize};
-use zm_datasets::pose::{Pose, from_euler_xyz};
+use zm_core::pose::{Pose, from_euler_xyz};
 
 /// A rigid transform as written in arm and calibration files: a translation in metres and an
 /// extrinsic-xyz (URDF `rpy`) rotation in radians.

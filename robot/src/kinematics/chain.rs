@@ -1,7 +1,7 @@
 //! Forward kinematics and the geometric Jacobian of an [`ArmModel`], for both chain conventions.
 
 use nalgebra::{DMatrix, Point3, Translation3, Unit, UnitQuaternion, Vector3};
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::arm::{ArmModel, ChainSpec, DhLink};
 

@@ -7,7 +7,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector6};
 use rand::Rng;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::arm::ArmModel;
 

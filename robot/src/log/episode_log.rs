@@ -8,7 +8,7 @@ use std::path::Path;
 use image::codecs::jpeg::JpegEncoder;
 use mcap::records::{MessageHeader, Metadata};
 use serde_json::Value;
-use zm_datasets::pose::Pose;
+use zm_core::pose::Pose;
 
 use super::foxglove::{self, Level};
 use super::schemas::schema;

@@ -3,8 +3,8 @@
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 use serde_json::{Value, json};
-use zm_datasets::camera::Intrinsics;
-use zm_datasets::pose::Pose;
+use zm_core::camera::Intrinsics;
+use zm_core::pose::Pose;
 
 use crate::grasp::GraspCandidate;
 use crate::gripper::GripperGeometry;

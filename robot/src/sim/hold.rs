@@ -7,8 +7,8 @@
 //! a slip distance the fingers lose the handle.
 
 use nalgebra::Vector3;
-use zm_datasets::pose::Pose;
-use zm_datasets::scene::{ArticulatedPart, JointKind};
+use zm_core::pose::Pose;
+use zm_world::scene::{ArticulatedPart, JointKind};
 
 /// The gripper holds part `part`'s handle; `t_handle_tcp` is where it took hold.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -71,8 +71,8 @@ impl Hold {
 mod tests {
     use super::*;
     use nalgebra::{Point3, Translation3, Unit, UnitQuaternion};
-    use zm_datasets::render::Mesh;
-    use zm_datasets::scene::{Handle, Joint, PartKind};
+    use zm_world::render::Mesh;
+    use zm_world::scene::{Handle, Joint, PartKind};
 
     fn part(kind: JointKind) -> ArticulatedPart {
         ArticulatedPart {

@@ -2,8 +2,8 @@
 //! the goal is, and when it counts as done.
 
 use rand::Rng;
-use zm_datasets::scene::{Joint, PartKind};
-use zm_datasets::synth::SynthSkill;
+use zm_world::scene::{Joint, PartKind};
+use zm_world::skill::SynthSkill;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TaskError {

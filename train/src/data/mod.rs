@@ -12,7 +12,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_datasets::format::{DatasetReader, Manifest, SampleRow};
 use zm_datasets::taxonomy::Skill;
 

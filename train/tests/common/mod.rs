@@ -8,8 +8,8 @@ use std::process::{Command, Output};
 
 use image::{Rgb, RgbImage};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use zm_datasets::action::ActionRepr;
-use zm_datasets::camera::Intrinsics;
+use zm_core::action::ActionRepr;
+use zm_core::camera::Intrinsics;
 use zm_datasets::format::{ClipInfo, DatasetSpec, DatasetWriter, SampleRow};
 use zm_datasets::taxonomy::Skill;
 

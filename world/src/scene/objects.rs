@@ -5,7 +5,7 @@ use rand::Rng;
 
 use super::labels;
 use super::palette::object_colour;
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 use crate::render::{Material, Mesh, Texture};
 
 /// The counter area objects may stand on: `x` and `y` ranges at height `z`.

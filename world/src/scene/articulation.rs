@@ -5,7 +5,7 @@
 use nalgebra::{Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 use crate::render::Mesh;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

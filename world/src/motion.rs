@@ -2,7 +2,7 @@
 
 use nalgebra::{Translation3, UnitQuaternion};
 
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 /// The minimum-jerk profile `10s³ − 15s⁴ + 6s⁵` on `[0, 1]` (clamped): zero velocity and
 /// acceleration at both ends, as human reaching and pulling movements show.

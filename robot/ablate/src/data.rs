@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use indicatif::ProgressBar;
 use zm_datasets::curate::{CurateOptions, curate};
 use zm_datasets::format::DatasetReader;
-use zm_datasets::synth::{SynthConfig, SynthSkill, generate};
+use zm_datasets::synth::{SynthConfig, generate};
+use zm_world::skill::SynthSkill;
 use zm_datasets::taxonomy::{Skill, Taxonomy};
 
 use super::AblateError;

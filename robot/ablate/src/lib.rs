@@ -1,4 +1,4 @@
-//! `zm-robot ablate`: the paper's ablations as one seeded command. Each policy trains on
+//! zm-ablate: the paper's ablations as one seeded command. Each policy trains on
 //! synthetic human video from the dataset generator (shaky moving camera and all) and is
 //! deployed zero-shot in the sim kitchen through the executor; the table, a bar chart and the
 //! commands that re-run any cell are written to the output folder.
@@ -19,11 +19,11 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use zm_datasets::action::DEFAULT_CHUNK;
-use zm_datasets::synth::SynthSkill;
+use zm_core::action::DEFAULT_CHUNK;
+use zm_world::skill::SynthSkill;
 
-use crate::eval::{EvalReport, PolicyChoice, SimEpisode, evaluate, wilson_interval};
-use crate::trained_policy::TrainedPolicy;
+use zm_robot::eval::{EvalReport, PolicyChoice, SimEpisode, evaluate, wilson_interval};
+use zm_robot::trained_policy::TrainedPolicy;
 use cells::{EvalCell, RowPolicy, TrainCell, eval_cells, train_cells};
 use data::{VideoSpec, ensure_datasets};
 use report::{CellResult, Results};

@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3
 use super::articulation::{ArticulatedPart, Handle, Joint, JointKind, PartKind};
 use super::labels;
 use super::palette::Palette;
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 use crate::render::{Material, Mesh};
 
 /// Board thickness of carcasses and drawer boxes.

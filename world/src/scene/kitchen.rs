@@ -15,7 +15,7 @@ use super::furniture::{self, GAP, HandleStyle, Opening};
 use super::labels;
 use super::objects::{self, CounterArea};
 use super::palette::Palette;
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 use crate::render::{DirectionalLight, Lighting, Material, Mesh};
 
 /// Knobs of the random kitchen.

@@ -2,10 +2,10 @@
 //! and how each row is evaluated (the paper's Tables 2–3 and Appendix D).
 
 use serde::Serialize;
-use zm_datasets::action::ActionRepr;
+use zm_core::action::ActionRepr;
 use zm_train::Arch;
 
-use crate::grasp::SelectionMode;
+use zm_robot::grasp::SelectionMode;
 
 /// One curation of a skill's synthetic video.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

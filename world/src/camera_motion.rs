@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 /// A sum of sinusoids with random phases: smooth, bounded, aperiodic-looking drift.
 #[derive(Debug, Clone, PartialEq)]
@@ -126,6 +126,30 @@ pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>, roll: f64) -> UnitQuater
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[right, down, forward]));
     UnitQuaternion::from_rotation_matrix(&r)
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll)
+}
+
+/// Where a person's eyes are when working at `reference` (world frame, z up, the furniture's
+/// fronts facing +y): 0.4–0.65 m above it, 0.5–0.8 m away, a little to the right
+/// (bearing 0.1–0.45 rad towards +x), and at least at `clearance_y` in front. The simulator
+/// places its camera by the same rule, as the paper places its camera at an egocentric-like
+/// vantage point.
+pub fn egocentric_eye<R: Rng + ?Sized>(
+    rng: &mut R,
+    reference: &Point3<f64>,
+    clearance_y: f64,
+) -> Point3<f64> {
+    let height = (reference.z + rng.random_range(0.4..0.65)).clamp(0.9, 1.75);
+    let distance = rng.random_range(0.5..0.8f64);
+    let across = (distance.powi(2) - (height - reference.z).powi(2))
+        .max(0.0)
+        .sqrt()
+        .max(0.15);
+    let bearing = rng.random_range(0.1..0.45f64);
+    Point3::new(
+        reference.x + across * bearing.sin(),
+        (reference.y + across * bearing.cos()).max(clearance_y),
+        height,
+    )
 }
 
 #[cfg(test)]

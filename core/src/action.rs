@@ -5,8 +5,10 @@
 //! encode/decode pair serves dataset building, training targets, inference decoding and the robot
 //! executor, and its name travels inside datasets and checkpoints.
 
-use std::fmt;
-use std::str::FromStr;
+use alloc::string::{String, ToString};
+use alloc::vec::Vec;
+use core::fmt;
+use core::str::FromStr;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -192,7 +194,8 @@ impl FromStr for ActionRepr {
 mod tests {
     use super::*;
     use crate::pose::rotation_distance;
-    use std::f64::consts::PI;
+    use alloc::{format, vec};
+    use core::f64::consts::PI;
 
     fn pose(p: [f64; 3], rotvec: [f64; 3]) -> Pose {
         Isometry3::from_parts(

@@ -8,7 +8,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::texture::{Rgb, Texture};
-use crate::pose::Pose;
+use zm_core::pose::Pose;
 
 /// The label of pixels no triangle covers.
 pub const LABEL_BACKGROUND: u16 = 0;

@@ -17,8 +17,8 @@ use nalgebra::{Point2, Point3, Vector3};
 use super::lighting::Lighting;
 use super::mesh::{LABEL_BACKGROUND, Material, Mesh, dominant_plane_axes};
 use super::texture::Rgb;
-use crate::camera::Intrinsics;
-use crate::pose::Pose;
+use zm_core::camera::Intrinsics;
+use zm_core::pose::Pose;
 
 /// A row-major 2-D buffer, one value per pixel.
 #[derive(Debug, Clone, PartialEq)]
@@ -640,7 +640,7 @@ mod timing {
         }
         let camera = Intrinsics::pinhole(456, 256, 250.0, 249.0, 228.0, 128.0);
         let eye = Point3::new(kitchen.layout.length / 2.0, 0.7, 1.4);
-        let look = crate::synth::camera_motion::look_at(
+        let look = crate::camera_motion::look_at(
             &eye,
             &Point3::new(kitchen.layout.length / 2.0, 0.0, 0.5),
             0.0,
