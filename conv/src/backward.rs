@@ -388,9 +388,13 @@ mod tests {
     #[test]
     fn gradients_match_the_direct_convolution_adjoint() {
         if !sgemm::avx512_available() {
-            eprintln!("skipped: no AVX-512 on this CPU");
+            zm_test_support::skip(
+                "conv gradients match the direct adjoint",
+                "no AVX-512 on this CPU",
+            );
             return;
         }
+        zm_test_support::ran_isa("conv gradients match the direct adjoint", "avx512");
         let cases = [
             (3, 1, 1, 5, 7, 9, 6),
             (3, 2, 1, 4, 9, 7, 10),

@@ -233,9 +233,10 @@ mod tests {
                 c: c_out,
             };
             let Some(got) = weight_grad_3x3(&x.view(), &dy.view()) else {
-                eprintln!("skipped: no AVX-512 here");
+                zm_test_support::skip("winograd weight gradient", "no AVX-512 on this CPU");
                 return;
             };
+            zm_test_support::ran_isa("winograd weight gradient", "avx512");
             let geometry = Geometry {
                 k: 3,
                 stride: 1,

@@ -7,9 +7,9 @@ use std::path::Path;
 
 use indicatif::ProgressBar;
 use zm_core::action::ActionRepr;
+use zm_core::pose::Pose;
 use zm_datasets::curate::{CurateOptions, curate};
 use zm_datasets::format::DatasetReader;
-use zm_core::pose::Pose;
 use zm_datasets::synth::truth::{SynthTruth, read_truth};
 use zm_datasets::synth::{DetectorNoise, SynthConfig, SynthSkill, generate};
 use zm_datasets::taxonomy::{Skill, Taxonomy};

@@ -26,25 +26,7 @@ pub enum CheckpointFormat {
     Lerobot,
 }
 
-/// The two networks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Arch {
-    /// ACT.
-    Act,
-    /// Diffusion Policy.
-    Diffusion,
-}
-
-impl Arch {
-    /// `"act"` or `"diffusion"`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Act => "act",
-            Self::Diffusion => "diffusion",
-        }
-    }
-}
+pub use zm_model::Arch;
 
 /// What a directory was detected to hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -205,7 +205,7 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared");
         let path = root.join("fixtures/zeromimic_examples/open_drawer/1/camera.json");
         if !path.exists() {
-            eprintln!("skipped: ../shared not found");
+            zm_test_support::skip("overlay reads the fixture camera", "../shared not found");
             return;
         }
         let k = read_camera_json(&path).unwrap();

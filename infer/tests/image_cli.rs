@@ -21,7 +21,10 @@ fn example() -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!("skipped: ../shared not found");
+        zm_test_support::skip(
+            "image CLI on the open-drawer example",
+            "../shared not found",
+        );
         None
     }
 }

@@ -19,6 +19,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use zm_core::action::ActionRepr;
+use zm_core::atomic;
 
 use crate::act::{Act, ActConfig};
 use crate::diffusion::{DiffusionConfig, DiffusionPolicy};
@@ -358,9 +359,10 @@ pub fn save(dir: &Path, meta: &CheckpointMeta, policy: &Policy) -> Result<(), Ch
             found,
         });
     }
-    let tmp = sibling(dir, "tmp");
+    let tmp = atomic::sibling(dir, "tmp");
     std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
-    let written = write_files(&tmp, meta, policy).and_then(|()| replace_dir(&tmp, dir));
+    let written = write_files(&tmp, meta, policy)
+        .and_then(|()| atomic::replace_dir(&tmp, dir).map_err(io_err(dir)));
     if written.is_err() {
         let _ = std::fs::remove_dir_all(&tmp);
     }
@@ -407,41 +409,6 @@ fn write_files(tmp: &Path, meta: &CheckpointMeta, policy: &Policy) -> Result<(),
         path: weights.clone(),
         message: e.to_string(),
     })
-}
-
-/// A fresh path next to `dir`: `.<name>.<tag>-<pid>-<nanos>`.
-fn sibling(dir: &Path, tag: &str) -> PathBuf {
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos())
-        .unwrap_or(0);
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    parent.join(format!(".{name}.{tag}-{}-{nanos}", std::process::id()))
-}
-
-/// Move `tmp` to `dir`. An existing `dir` is first renamed aside and deleted after the swap,
-/// so at every instant one complete checkpoint sits at (or next to) `dir`.
-fn replace_dir(tmp: &Path, dir: &Path) -> Result<(), CheckpointError> {
-    if !dir.exists() {
-        return std::fs::rename(tmp, dir).map_err(io_err(dir));
-    }
-    let old = sibling(dir, "old");
-    std::fs::rename(dir, &old).map_err(io_err(dir))?;
-    if let Err(source) = std::fs::rename(tmp, dir) {
-        let _ = std::fs::rename(&old, dir);
-        return Err(CheckpointError::Io {
-            path: dir.to_owned(),
-            source,
-        });
-    }
-    std::fs::remove_dir_all(&old).map_err(io_err(&old))
 }
 
 /// Read and check `<dir>/config.json` only.

@@ -3,6 +3,7 @@
 //! parity tests share with the PyTorch peer.
 
 pub mod act;
+pub mod arch;
 mod channels_last;
 pub mod checkpoint;
 pub mod diffusion;
@@ -14,3 +15,5 @@ pub mod lerobot;
 pub mod parity;
 pub mod resnet;
 pub mod row_linear;
+
+pub use arch::Arch;

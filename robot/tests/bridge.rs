@@ -9,7 +9,6 @@ use std::time::Duration;
 
 use nalgebra::Point3;
 use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
-use zm_world::skill::SynthSkill;
 use zm_robot::bridge::{BridgeConfig, BridgeRobot, ServeEnd, serve_connection};
 use zm_robot::executor::{Executor, ExecutorConfig, Outcome};
 use zm_robot::frames::Retargeting;
@@ -20,6 +19,7 @@ use zm_robot::policy::Decoded;
 use zm_robot::robot::{Robot, RobotError};
 use zm_robot::safety::{SafetyGuard, SafetyLimits};
 use zm_robot::sim::{SimConfig, SimRobot};
+use zm_world::skill::SynthSkill;
 
 const TOKEN: &str = "test-token-1234";
 

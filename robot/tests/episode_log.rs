@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 
 use image::RgbImage;
 use zm_core::pose::Pose;
-use zm_world::skill::SynthSkill;
 use zm_robot::eval::{PolicyChoice, SimEpisode, run_sim_episode};
 use zm_robot::executor::{Executor, ExecutorConfig, Outcome, Stage};
 use zm_robot::frames::Retargeting;
@@ -16,6 +15,7 @@ use zm_robot::policy::{ChunkPolicy, PolicyError};
 use zm_robot::robot::Robot;
 use zm_robot::safety::{SafetyGuard, SafetyLimits};
 use zm_robot::sim::{SimConfig, SimRobot};
+use zm_world::skill::SynthSkill;
 
 #[test]
 fn a_scripted_drawer_episode_logs_every_topic() {

@@ -4,8 +4,8 @@
 
 use std::process::Command;
 
-use zm_world::skill::SynthSkill;
 use zm_robot::eval::{PolicyChoice, SimEpisode, evaluate};
+use zm_world::skill::SynthSkill;
 
 fn rate(skill: SynthSkill, policy: PolicyChoice, trials: usize) -> (usize, [f64; 2], usize) {
     let report = evaluate(&SimEpisode::new(skill, policy), trials, 7, None).unwrap();

@@ -82,12 +82,16 @@ fn human_video_to_a_logged_robot_episode() {
     let chunk = policy.predict(&frame, &frame, &pose).unwrap();
     assert!(!chunk.poses.is_empty());
     assert!(chunk.poses.iter().all(|p| {
-        p.translation.vector.iter().all(|v| v.is_finite()) && p.rotation.coords.iter().all(|v| v.is_finite())
+        p.translation.vector.iter().all(|v| v.is_finite())
+            && p.rotation.coords.iter().all(|v| v.is_finite())
     }));
 
     // The robot: one simulated episode with the trained policy, logged, then read back.
     let trained = TrainedPolicy::load(&checkpoint).expect("zm-robot loads the checkpoint");
-    let mut episode = SimEpisode::new(SynthSkill::SlideOpening, PolicyChoice::Trained(Arc::new(trained)));
+    let mut episode = SimEpisode::new(
+        SynthSkill::SlideOpening,
+        PolicyChoice::Trained(Arc::new(trained)),
+    );
     episode.image_size = IMAGE_SIZE;
     episode.max_queries = 2;
     let log_path = dir.path().join("episode.mcap");
@@ -97,7 +101,10 @@ fn human_video_to_a_logged_robot_episode() {
     meta.insert("outcome".to_string(), report.outcome.label());
     meta.insert("checkpoint".to_string(), checkpoint.display().to_string());
     log.finish(meta).unwrap();
-    println!("episode: {:?} after {} queries, {} steps", report.outcome, report.queries, report.steps);
+    println!(
+        "episode: {:?} after {} queries, {} steps",
+        report.outcome, report.queries, report.steps
+    );
 
     let logged = read_back(&log_path).expect("the MCAP log reads back");
     let count = |topic: &str| logged.counts.get(topic).copied().unwrap_or(0);

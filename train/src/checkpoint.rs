@@ -8,7 +8,7 @@
 //! checkpoints/last/train/raw_model.bpk   DP only: the raw weights (model.bpk holds the EMA)
 //! ```
 //!
-//! Every checkpoint is written beside its target and swapped in (see [`crate::fsutil`]).
+//! Every checkpoint is written beside its target and swapped in (see [`zm_core::atomic`]).
 
 use std::path::{Path, PathBuf};
 
@@ -21,9 +21,9 @@ use zm_model::checkpoint::{CheckpointMeta, Policy, PolicyConfig};
 use zm_model::diffusion::{DiffusionPolicy, Ema};
 
 use crate::config::Arch;
-use crate::fsutil::{recover_dir, write_dir_atomic};
 use crate::metrics::EpochMetrics;
 use crate::policy::Net;
+use zm_core::atomic::{recover_dir, write_dir_atomic};
 
 pub const CHECKPOINTS_DIR: &str = "checkpoints";
 pub const LAST: &str = "last";

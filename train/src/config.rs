@@ -10,31 +10,7 @@ use zm_core::action::ActionRepr;
 use zm_model::act::ActConfig;
 use zm_model::diffusion::{DiffusionConfig, EmaConfig};
 
-/// Which policy to train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Arch {
-    /// The Action Chunking Transformer with its CVAE.
-    #[default]
-    Act,
-    /// Diffusion Policy.
-    Diffusion,
-}
-
-impl Arch {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Arch::Act => "act",
-            Arch::Diffusion => "diffusion",
-        }
-    }
-}
-
-impl std::fmt::Display for Arch {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+pub use zm_model::Arch;
 
 /// How the learning rate moves over the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::fsutil::write_atomic;
+use zm_core::atomic::write_bytes;
 
 /// One row of `metrics.csv`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -113,7 +113,7 @@ pub fn write_csv(path: &Path, rows: &[EpochMetrics]) -> std::io::Result<()> {
             r.elapsed_s
         );
     }
-    write_atomic(path, out.as_bytes())
+    write_bytes(path, out.as_bytes())
 }
 
 #[cfg(test)]

@@ -6,7 +6,6 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use crate::fsutil::sibling;
 use crate::metrics::EpochMetrics;
 
 const WIDTH: u32 = 1000;
@@ -65,10 +64,11 @@ pub fn write_loss_png(path: &Path, history: &[EpochMetrics], title: &str) -> Res
     ];
     panel(&mut img, (0, 20), "loss (log10)", &losses, true);
     panel(&mut img, (WIDTH / 2, 20), "val L1, m+rad", &l1, false);
-    let tmp = sibling(path, "tmp.png");
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+    zm_core::atomic::write_atomically(path, |w| {
+        img.write_to(w, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+    .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn panel(img: &mut RgbImage, (x0, y0): (u32, u32), label: &str, series: &[Series], log: bool) {

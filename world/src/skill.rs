@@ -83,7 +83,10 @@ mod tests {
             assert_eq!(skill.name().parse::<SynthSkill>().ok(), Some(skill));
             assert_eq!(skill.to_string(), skill.name());
         }
-        assert_eq!("Slide-Opening".parse::<SynthSkill>().ok(), Some(SynthSkill::SlideOpening));
+        assert_eq!(
+            "Slide-Opening".parse::<SynthSkill>().ok(),
+            Some(SynthSkill::SlideOpening)
+        );
         assert!("pouring".parse::<SynthSkill>().is_err());
     }
 }

@@ -2,9 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
 use crate::format::DEFAULT_IMAGE_SIZE;
 use crate::hands::wrist::WristConvention;
+use zm_core::action::{ActionRepr, DEFAULT_CHUNK};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CurateOptions {

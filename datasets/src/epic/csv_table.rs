@@ -8,8 +8,8 @@ use std::str::FromStr;
 
 use csv::ByteRecord;
 
-use zm_core::atomic::write_atomically;
 use crate::error::{ReadError, read_file};
+use zm_core::atomic::write_atomically;
 
 /// The field name used for problems that belong to a whole row rather than one column.
 const ROW_FIELD: &str = "(row)";

@@ -10,10 +10,10 @@ use std::path::Path;
 use nalgebra::{Point2, Point3};
 use serde::{Deserialize, Serialize};
 
-use zm_core::atomic::write_atomically;
 use super::fields_json;
-use zm_core::camera::Intrinsics;
 use crate::error::{ReadError, read_file};
+use zm_core::atomic::write_atomically;
+use zm_core::camera::Intrinsics;
 use zm_core::pose::Pose;
 
 /// One EPIC-Fields file.
@@ -254,9 +254,9 @@ fn median(values: &mut [f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use zm_core::pose::{pose_from_colmap, pose_to_colmap};
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
     use std::path::PathBuf;
+    use zm_core::pose::{pose_from_colmap, pose_to_colmap};
 
     /// `../shared/fixtures/zeromimic_examples` next to the workspace, if it is there.
     fn fixtures() -> Option<PathBuf> {

@@ -7,9 +7,9 @@ use serde::{Deserialize, Serialize};
 
 use super::DatasetError;
 use super::stats::FeatureStats;
+use crate::taxonomy::Skill;
 use zm_core::action::ActionRepr;
 use zm_core::camera::Intrinsics;
-use crate::taxonomy::Skill;
 
 /// Bumped whenever the layout or the meaning of a column changes.
 pub const FORMAT_VERSION: u32 = 1;

@@ -18,8 +18,8 @@ use parquet::file::properties::WriterProperties;
 use super::manifest::{ClipInfo, DatasetStats, MANIFEST_FILE, Manifest, SAMPLES_FILE};
 use super::stats::StatsAccumulator;
 use super::{DatasetError, FORMAT_VERSION, sha256_file};
-use zm_core::action::ActionRepr;
 use crate::taxonomy::Skill;
+use zm_core::action::ActionRepr;
 
 /// Rows per parquet row group: the unit the lazy reader loads.
 pub const ROW_GROUP_ROWS: usize = 1024;
@@ -241,23 +241,16 @@ impl DatasetWriter {
     }
 }
 
-/// Moves `staging` to `target`. An existing target (only with `overwrite`) is moved aside first
-/// and deleted after, so at every instant one complete dataset sits at `target` or none does.
+/// Moves `staging` to `target` ([`zm_core::atomic::replace_dir`]: an existing target, only with
+/// `overwrite`, is moved aside first and deleted after, so at every instant one complete dataset
+/// sits at `target` or at its aside).
 fn replace_dir(staging: &Path, target: &Path, overwrite: bool) -> Result<(), DatasetError> {
-    if target.exists() {
-        if !overwrite {
-            return Err(DatasetError::Exists {
-                path: target.to_path_buf(),
-            });
-        }
-        let aside = staging.with_extension("old");
-        std::fs::rename(target, &aside).map_err(|e| DatasetError::io(target, e))?;
-        std::fs::rename(staging, target).map_err(|e| DatasetError::io(target, e))?;
-        std::fs::remove_dir_all(&aside).map_err(|e| DatasetError::io(&aside, e))?;
-    } else {
-        std::fs::rename(staging, target).map_err(|e| DatasetError::io(target, e))?;
+    if target.exists() && !overwrite {
+        return Err(DatasetError::Exists {
+            path: target.to_path_buf(),
+        });
     }
-    Ok(())
+    zm_core::atomic::replace_dir(staging, target).map_err(|e| DatasetError::io(target, e))
 }
 
 fn checksums(root: &Path) -> Result<BTreeMap<String, String>, DatasetError> {

@@ -11,7 +11,6 @@
 //! `global_orient` is raw (left hands still mirrored). Only the first `contact_list` entry is used:
 //! the release stores one entry per frame.
 
-use std::io::Write;
 use std::path::Path;
 
 use nalgebra::Matrix3;
@@ -217,15 +216,7 @@ impl Fields<'_> {
 /// round-trip form and parsed with correct rounding.
 pub fn write_hands_json(path: &Path, hands: &FrameHands) -> std::io::Result<()> {
     let bytes = serde_json::to_vec(&to_json(hands)?)?;
-    let directory = match path.parent() {
-        Some(parent) if !parent.as_os_str().is_empty() => parent,
-        _ => Path::new("."),
-    };
-    let mut file = tempfile::NamedTempFile::new_in(directory)?;
-    file.write_all(&bytes)?;
-    file.flush()?;
-    file.persist(path).map_err(|e| e.error)?;
-    Ok(())
+    zm_core::atomic::write_bytes(path, &bytes)
 }
 
 fn to_json(hands: &FrameHands) -> std::io::Result<Value> {

@@ -7,14 +7,14 @@ use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use zm_world::camera_motion::{HeadMotion, gaussian_vector};
 use super::hand_model::{GRASP_POINT, HandModel};
-use zm_world::motion::{interpolate_pose, min_jerk, min_jerk_between};
-use super::skill::{NarrationWords, SynthSkill};
+use super::skill::{NarrationWords, SynthSkill, narrate};
 use super::{SynthConfig, SynthError};
-use zm_core::camera::Intrinsics;
 use crate::hands::{CONTACT_FURNITURE, CONTACT_NONE, Hand};
+use zm_core::camera::Intrinsics;
 use zm_core::pose::Pose;
+use zm_world::camera_motion::{HeadMotion, egocentric_eye, gaussian_vector};
+use zm_world::motion::{interpolate_pose, min_jerk, min_jerk_between};
 use zm_world::scene::{Kitchen, KitchenState, PartKind};
 
 /// Everything about one frame of a clip's video, before rendering.
@@ -182,7 +182,7 @@ pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthEr
     let video_id = format!("{participant_id}_{:03}", index + 1);
     let start_frame = timeline.pre as u64 + 1;
     let stop_frame = (timeline.pre + timeline.clip_length()) as u64;
-    let words = skill.narrate(&mut rng);
+    let words = narrate(skill, &mut rng);
     let narration_frame = (start_frame as i64 + rng.random_range(-10..=10)).max(1) as u64;
     let [lo, hi] = config.scale_range;
     let scale = (rng.random_range(lo.ln()..=hi.ln().max(lo.ln()))).exp();

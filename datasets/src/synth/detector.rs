@@ -6,11 +6,11 @@ use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use zm_world::camera_motion::gaussian_vector;
 use super::hand_model::{HandModel, global_orient_for};
-use zm_core::camera::Intrinsics;
 use crate::hands::{Hand, Side};
+use zm_core::camera::Intrinsics;
 use zm_core::pose::Pose;
+use zm_world::camera_motion::gaussian_vector;
 
 /// The detector's error model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -2,14 +2,13 @@
 //! effects (exposure, vignetting, sensor noise), JPEG encoding, and the sparse SfM points the
 //! frame contributes.
 
-use image::RgbImage;
 use image::codecs::jpeg::JpegEncoder;
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::clip::ClipPlan;
-use zm_world::render::{self, Frame, texture::hash2};
+use zm_world::render::{self, Frame, camera_effects};
 use zm_world::scene::labels::{self, LabelKind};
 
 /// A rendered frame, ready to write.

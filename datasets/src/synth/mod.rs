@@ -320,23 +320,11 @@ fn replace_dir(staging: PathBuf, target: &Path, overwrite: bool) -> Result<(), S
             source,
         }
     };
-    if !target.exists() {
-        return std::fs::rename(&staging, target).map_err(|e| failed(target, e));
-    }
-    if !overwrite {
+    if target.exists() && !overwrite {
         let _ = std::fs::remove_dir_all(&staging);
         return Err(SynthError::OutputExists(target.to_path_buf()));
     }
-    let aside = staging.with_extension("old");
-    std::fs::rename(target, &aside).map_err(|e| failed(target, e))?;
-    if let Err(e) = std::fs::rename(&staging, target) {
-        let _ = std::fs::rename(&aside, target);
-        return Err(failed(target, e));
-    }
-    std::fs::remove_dir_all(&aside).map_err(|source| SynthError::Io {
-        path: aside.clone(),
-        source,
-    })
+    zm_core::atomic::replace_dir(&staging, target).map_err(|e| failed(target, e))
 }
 
 #[cfg(test)]

@@ -128,10 +128,11 @@ pub fn write_chart(path: &Path, results: &Results) -> Result<(), AblateError> {
         }
     }
     rect(&mut img, LEFT, TOP - 2, LEFT + PLOT_W, height - 30, GRAY);
-    let tmp = path.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| AblateError::Report(format!("{}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| AblateError::Io {
+    zm_core::atomic::write_atomically(path, |w| {
+        img.write_to(w, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+    .map_err(|e| AblateError::Io {
         path: path.to_path_buf(),
         source: e,
     })

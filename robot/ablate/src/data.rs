@@ -7,8 +7,8 @@ use indicatif::ProgressBar;
 use zm_datasets::curate::{CurateOptions, curate};
 use zm_datasets::format::DatasetReader;
 use zm_datasets::synth::{SynthConfig, generate};
-use zm_world::skill::SynthSkill;
 use zm_datasets::taxonomy::{Skill, Taxonomy};
+use zm_world::skill::SynthSkill;
 
 use super::AblateError;
 use super::cells::DataVariant;

@@ -22,12 +22,12 @@ use serde::{Deserialize, Serialize};
 use zm_core::action::DEFAULT_CHUNK;
 use zm_world::skill::SynthSkill;
 
-use zm_robot::eval::{EvalReport, PolicyChoice, SimEpisode, evaluate, wilson_interval};
-use zm_robot::trained_policy::TrainedPolicy;
 use cells::{EvalCell, RowPolicy, TrainCell, eval_cells, train_cells};
 use data::{VideoSpec, ensure_datasets};
 use report::{CellResult, Results};
 use train::{TrainBudget, TrainedCell, ensure_trained};
+use zm_robot::eval::{EvalReport, PolicyChoice, SimEpisode, evaluate, wilson_interval};
+use zm_robot::trained_policy::TrainedPolicy;
 
 /// Policy queries per episode when whole chunks execute (120 steps); a row that executes fewer
 /// steps per query gets as many steps in all.
@@ -242,7 +242,7 @@ fn evaluate_skill(
                     value["wall_s"] = wall_s.into();
                     let json = serde_json::to_vec_pretty(&value)
                         .map_err(|e| AblateError::Report(e.to_string()))?;
-                    zm_train::fsutil::write_atomic(&file, &json).map_err(|e| AblateError::Io {
+                    zm_core::atomic::write_bytes(&file, &json).map_err(|e| AblateError::Io {
                         path: file.clone(),
                         source: e,
                     })?;
@@ -304,7 +304,7 @@ fn check_same_recipe(root: &Path, options: &AblateOptions) -> Result<(), AblateE
     }
     let json =
         serde_json::to_vec_pretty(&recipe).map_err(|e| AblateError::Report(e.to_string()))?;
-    zm_train::fsutil::write_atomic(&file, &json).map_err(|e| AblateError::Io {
+    zm_core::atomic::write_bytes(&file, &json).map_err(|e| AblateError::Io {
         path: file.clone(),
         source: e,
     })

@@ -249,7 +249,7 @@ pub fn write_all(root: &Path, results: &Results) -> Result<(), AblateError> {
     let json =
         serde_json::to_vec_pretty(results).map_err(|e| AblateError::Report(e.to_string()))?;
     let file = root.join("results.json");
-    zm_train::fsutil::write_atomic(&file, &json).map_err(io(&file))?;
+    zm_core::atomic::write_bytes(&file, &json).map_err(io(&file))?;
     let mut md = String::from("# Ablation results\n\n");
     md.push_str(&markdown(results));
     md.push_str("\n![success rates](results.png)\n\n## Re-running a cell\n\n");
@@ -269,7 +269,7 @@ pub fn write_all(root: &Path, results: &Results) -> Result<(), AblateError> {
     }
     md.push_str("```\n");
     let file = root.join("results.md");
-    zm_train::fsutil::write_atomic(&file, md.as_bytes()).map_err(io(&file))?;
+    zm_core::atomic::write_bytes(&file, md.as_bytes()).map_err(io(&file))?;
     chart::write_chart(&root.join("results.png"), results)
 }
 
@@ -303,7 +303,7 @@ pub fn update_readme(
         path: source.clone(),
         source: e,
     })?;
-    zm_train::fsutil::write_atomic(
+    zm_core::atomic::write_bytes(
         &table,
         md.replace("](results.png)", "](ablation.png)").as_bytes(),
     )
@@ -330,7 +330,7 @@ pub fn update_readme(
         }
         None => format!("{}\n\n{section}", text.trim_end()),
     };
-    zm_train::fsutil::write_atomic(readme, updated.as_bytes()).map_err(|e| AblateError::Io {
+    zm_core::atomic::write_bytes(readme, updated.as_bytes()).map_err(|e| AblateError::Io {
         path: readme.into(),
         source: e,
     })

@@ -101,7 +101,7 @@ pub fn ensure_trained(
             source: e,
         })?;
         let json = serde_json::to_vec_pretty(&config).map_err(|e| err(e.to_string()))?;
-        zm_train::fsutil::write_atomic(&config_file, &json).map_err(|e| AblateError::Io {
+        zm_core::atomic::write_bytes(&config_file, &json).map_err(|e| AblateError::Io {
             path: config_file.clone(),
             source: e,
         })?;

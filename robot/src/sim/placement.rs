@@ -6,9 +6,9 @@
 use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use zm_core::pose::Pose;
-use zm_world::scene::{ArticulatedPart, PartKind};
-use zm_world::camera_motion::look_at;
 use zm_world::camera_motion::egocentric_eye;
+use zm_world::camera_motion::look_at;
+use zm_world::scene::{ArticulatedPart, PartKind};
 
 use super::task::SimTask;
 use crate::kinematics::{ArmModel, IkOptions};

@@ -10,10 +10,10 @@ use rand_chacha::ChaCha8Rng;
 use zm_core::action::ActionRepr;
 use zm_core::camera::Intrinsics;
 use zm_core::pose::Pose;
+use zm_world::render::camera_effects;
 use zm_world::render::{self, Mesh};
 use zm_world::scene::{ArticulatedPart, Kitchen, KitchenConfig, KitchenState, PartKind};
 use zm_world::skill::SynthSkill;
-use zm_world::render::camera_effects;
 
 use super::hold::Hold;
 use super::placement::{Placement, random_placement};

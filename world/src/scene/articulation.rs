@@ -5,8 +5,8 @@
 use nalgebra::{Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use zm_core::pose::Pose;
 use crate::render::Mesh;
+use zm_core::pose::Pose;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -6,8 +6,8 @@ use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3
 use super::articulation::{ArticulatedPart, Handle, Joint, JointKind, PartKind};
 use super::labels;
 use super::palette::Palette;
-use zm_core::pose::Pose;
 use crate::render::{Material, Mesh};
+use zm_core::pose::Pose;
 
 /// Board thickness of carcasses and drawer boxes.
 pub const PANEL: f64 = 0.018;

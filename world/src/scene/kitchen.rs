@@ -15,8 +15,8 @@ use super::furniture::{self, GAP, HandleStyle, Opening};
 use super::labels;
 use super::objects::{self, CounterArea};
 use super::palette::Palette;
-use zm_core::pose::Pose;
 use crate::render::{DirectionalLight, Lighting, Material, Mesh};
+use zm_core::pose::Pose;
 
 /// Knobs of the random kitchen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

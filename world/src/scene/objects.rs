@@ -5,8 +5,8 @@ use rand::Rng;
 
 use super::labels;
 use super::palette::object_colour;
-use zm_core::pose::Pose;
 use crate::render::{Material, Mesh, Texture};
+use zm_core::pose::Pose;
 
 /// The counter area objects may stand on: `x` and `y` ranges at height `z`.
 #[derive(Debug, Clone, Copy, PartialEq)]

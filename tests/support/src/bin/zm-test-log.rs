@@ -1,0 +1,12 @@
+//! `zm-test-log FILE`: prints the closing line of a test run's skip and ISA log.
+
+fn main() -> std::process::ExitCode {
+    let Some(path) = std::env::args_os().nth(1) else {
+        eprintln!("usage: zm-test-log FILE (the file ZM_TEST_LOG named during `cargo test`)");
+        return std::process::ExitCode::FAILURE;
+    };
+    // No file means nothing was recorded: no test skipped and none reported an ISA.
+    let log = std::fs::read_to_string(&path).unwrap_or_default();
+    println!("{}", zm_test_support::summary(&log));
+    std::process::ExitCode::SUCCESS
+}

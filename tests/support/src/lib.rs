@@ -1,0 +1,109 @@
+//! What the project's tests share: a record of the tests that skipped and of the ISA paths the
+//! kernel tests ran, so a run can end with one line that says both.
+//!
+//! A test that cannot run here (a CPU without the ISA, no `../shared`) calls [`skip`] and
+//! returns; a kernel test calls [`ran_isa`] for each ISA path it exercised. Both print to the
+//! test's output, and when `ZM_TEST_LOG` names a file they append one line to it. `.ci/run`
+//! sets it, and after the tests prints the closing line ([`summary`], via the `zm-test-log` bin).
+
+use std::collections::BTreeSet;
+use std::fs::OpenOptions;
+use std::io::Write;
+use std::path::Path;
+
+/// The environment variable naming the log file.
+pub const LOG_VAR: &str = "ZM_TEST_LOG";
+
+/// Records that `test` skipped, and why. Prints `skipped: TEST: REASON`.
+pub fn skip(test: &str, reason: &str) {
+    eprintln!("skipped: {test}: {reason}");
+    append(&format!("skip\t{test}\t{reason}"));
+}
+
+/// Records that the ISA path `isa` (`avx512`, `avx2`, `neon`, `scalar`) ran in `test`.
+pub fn ran_isa(test: &str, isa: &str) {
+    append(&format!("isa\t{test}\t{isa}"));
+}
+
+/// Whether this x86-64 CPU runs the project's AVX-512 kernels (AVX-512 F, BW, DQ and VL), as
+/// the kernels' own dispatch decides.
+pub fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn append(line: &str) {
+    let Some(path) = std::env::var_os(LOG_VAR) else {
+        return;
+    };
+    // Tests run in parallel threads and processes: one `write` of a whole line to a file opened
+    // for appending lands intact.
+    let written = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .and_then(|mut f| f.write_all(format!("{line}\n").as_bytes()));
+    if let Err(e) = written {
+        eprintln!(
+            "{}: cannot record '{line}': {e}",
+            Path::new(&path).display()
+        );
+    }
+}
+
+/// The closing line of a log's contents: `skipped: N (TEST: REASON; ...); ISA paths run: ...`.
+pub fn summary(log: &str) -> String {
+    let mut skips = BTreeSet::new();
+    let mut isas = BTreeSet::new();
+    for line in log.lines() {
+        let mut fields = line.splitn(3, '\t');
+        match (fields.next(), fields.next(), fields.next()) {
+            (Some("skip"), Some(test), Some(reason)) => {
+                skips.insert(format!("{test}: {reason}"));
+            }
+            (Some("isa"), Some(_), Some(isa)) => {
+                isas.insert(isa.to_string());
+            }
+            _ => {}
+        }
+    }
+    let skipped = if skips.is_empty() {
+        "skipped: 0".to_string()
+    } else {
+        format!(
+            "skipped: {} ({})",
+            skips.len(),
+            skips.into_iter().collect::<Vec<_>>().join("; ")
+        )
+    };
+    let ran = if isas.is_empty() {
+        "none recorded".to_string()
+    } else {
+        isas.into_iter().collect::<Vec<_>>().join(", ")
+    };
+    format!("{skipped}; ISA paths run: {ran}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_lists_each_skip_once_and_every_isa() {
+        let log = "skip\ta\tno AVX-512\nisa\tb\tavx512\nisa\tc\tscalar\nskip\ta\tno AVX-512\nisa\tb\tavx512\n";
+        assert_eq!(
+            summary(log),
+            "skipped: 1 (a: no AVX-512); ISA paths run: avx512, scalar"
+        );
+        assert_eq!(summary(""), "skipped: 0; ISA paths run: none recorded");
+    }
+}
