@@ -10,7 +10,6 @@ pub mod config;
 pub mod data;
 pub mod default_data;
 pub mod device;
-pub mod fsutil;
 pub mod fused_adamw;
 pub mod metrics;
 pub mod optim;
