@@ -1,16 +1,16 @@
 //! zm-model: the networks of ZeroMimic (ACT and Diffusion Policy on a ResNet-18 trunk), the
 //! LeRobot checkpoint importers, the project's own checkpoint format, and the fill formula the
-//! parity tests share with the PyTorch peer.
+//! parity tests share with the PyTorch peer. The networks' math meets the CPU kernels
+//! (zm-kernels) at one seam, [`ops`].
 
 pub mod act;
-mod channels_last;
 pub mod checkpoint;
 pub mod diffusion;
-pub mod dropout;
-pub mod fast_block;
-pub mod fast_conv;
-pub mod fast_stem;
 pub mod lerobot;
+pub mod ops;
 pub mod parity;
 pub mod resnet;
-pub mod row_linear;
+
+/// The CPU kernels under [`ops`] (the `kernels` feature).
+#[cfg(feature = "kernels")]
+pub use zm_kernels as kernels;

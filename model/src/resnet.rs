@@ -17,9 +17,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::fast_block::{self, Folded};
-use crate::fast_conv::{self, conv2d, conv2d_affine, uses_project_kernels};
-use crate::fast_stem;
+use crate::ops;
+use crate::ops::conv::ConvAffine;
 
 /// Epsilon of every norm in the trunk (torchvision and LeRobot both use 1e-5).
 pub const NORM_EPS: f64 = 1e-5;
@@ -136,52 +135,24 @@ pub struct ResNet18 {
 impl ResNet18 {
     /// `[B, 3, H, W]` normalized images → layer4 features `[B, 512, ⌈H/32⌉, ⌈W/32⌉]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<4> {
-        let x = match self.folded_stem(&images) {
-            Some((folded, stride, pad)) => fast_stem::stem(images, folded, stride, pad),
-            None => self
-                .maxpool
-                .forward(relu(self.bn1.after(&self.conv1, images))),
-        };
         [&self.layer1, &self.layer2, &self.layer3, &self.layer4]
             .into_iter()
             .flatten()
-            .fold(x, |x, block| block.forward(x))
+            .fold(self.stem(images), |x, block| block.forward(x))
     }
 
-    /// `maxpool(relu(bn1(conv1(images))))`, as one op when it can ([`fast_stem`]).
+    /// `maxpool(relu(bn1(conv1(images))))`: [`ops::stem`] with a frozen batch norm.
     pub fn stem(&self, images: Tensor<4>) -> Tensor<4> {
-        match self.folded_stem(&images) {
-            Some((folded, stride, pad)) => fast_stem::stem(images, folded, stride, pad),
-            None => self.stem_by_layers(images),
+        match &self.bn1 {
+            Norm2d::Frozen(bn) => ops::stem::forward(images, &bn.after(&self.conv1), &self.maxpool),
+            Norm2d::Group(_) => self.stem_by_layers(images),
         }
     }
 
-    /// The stem layer by layer, on any device and norm.
+    /// The stem layer by layer, on any norm.
     pub fn stem_by_layers(&self, images: Tensor<4>) -> Tensor<4> {
         self.maxpool
             .forward(relu(self.bn1.after(&self.conv1, images)))
-    }
-
-    /// The folded stem convolution with its stride and padding, when the stem runs as one op
-    /// on the project's kernels ([`fast_stem`]: a frozen batch norm, ResNet's 3×3 stride-2
-    /// padding-1 max-pool, flex with AVX-512).
-    fn folded_stem(&self, images: &Tensor<4>) -> Option<(Folded, usize, usize)> {
-        let Norm2d::Frozen(bn) = &self.bn1 else {
-            return None;
-        };
-        let pool = &self.maxpool;
-        let resnet_pool = pool.kernel_size == [3, 3]
-            && pool.stride == [2, 2]
-            && pool.dilation == [1, 1]
-            && !pool.ceil_mode
-            && matches!(pool.padding, PaddingConfig2d::Explicit(1, 1, 1, 1));
-        if !resnet_pool || !uses_project_kernels(&images.device()) {
-            return None;
-        }
-        let (stride, pad) = fast_conv::supported(&self.conv1)?;
-        let (scale, shift) = bn.folded();
-        let folded = fast_conv::folded(&self.conv1, scale, shift);
-        fast_stem::accepts(images, &folded).then_some((folded, stride, pad))
     }
 }
 
@@ -217,46 +188,37 @@ impl BasicBlock {
         }
     }
 
-    /// `relu(bn2(conv2(relu(bn1(conv1(x))))) + skip(x))`.
+    /// `relu(bn2(conv2(relu(bn1(conv1(x))))) + skip(x))`: [`ops::basic_block`] with frozen
+    /// batch norms.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        match self.folded(&x) {
+        match self.frozen_convs() {
             Some((conv1, conv2, down)) => {
-                fast_block::basic_block(x, conv1, conv2, down, self.conv1.stride[0])
+                ops::basic_block::forward(x, (&conv1, &conv2, down.as_ref()))
             }
             None => self.forward_by_layers(x),
         }
     }
 
-    /// The folded convolutions, when the block runs as one op on the project's kernels
-    /// ([`fast_block`]: frozen batch norms, a basic block's geometry, flex with AVX-512).
-    fn folded(&self, x: &Tensor<4>) -> Option<(Folded, Folded, Option<Folded>)> {
-        if !uses_project_kernels(&x.device()) {
-            return None;
+    /// The convolutions with their norms, when every norm of the block is frozen: `conv1`,
+    /// `conv2` and the skip's (`None`: the identity).
+    pub fn frozen_convs(&self) -> Option<(ConvAffine<'_>, ConvAffine<'_>, Option<ConvAffine<'_>>)> {
+        fn frozen<'c>(conv: &'c Conv2d, norm: &Norm2d) -> Option<ConvAffine<'c>> {
+            match norm {
+                Norm2d::Frozen(bn) => Some(bn.after(conv)),
+                Norm2d::Group(_) => None,
+            }
         }
-        let fold = |conv: &Conv2d, norm: &Norm2d, (k, stride, pad)| -> Option<Folded> {
-            let Norm2d::Frozen(bn) = norm else {
-                return None;
-            };
-            let fits = fast_conv::supported(conv) == Some((stride, pad))
-                && conv.weight.val().dims()[2] == k;
-            fits.then(|| {
-                let (scale, shift) = bn.folded();
-                fast_conv::folded(conv, scale, shift)
-            })
-        };
-        let stride = self.conv1.stride[0];
-        let conv1 = fold(&self.conv1, &self.bn1, (3, stride, 1))?;
-        let conv2 = fold(&self.conv2, &self.bn2, (3, 1, 1))?;
+        let conv1 = frozen(&self.conv1, &self.bn1)?;
+        let conv2 = frozen(&self.conv2, &self.bn2)?;
         let down = match &self.downsample {
-            Some(d) => Some(fold(&d.conv, &d.norm, (1, stride, 0))?),
-            None if stride == 1 => None,
-            None => return None,
+            Some(d) => Some(frozen(&d.conv, &d.norm)?),
+            None => None,
         };
-        fast_block::accepts(x, &conv1, &conv2, down.as_ref()).then_some((conv1, conv2, down))
+        Some((conv1, conv2, down))
     }
 
-    /// The block layer by layer, on any device and norm (what [`BasicBlock::forward`] does
-    /// when the block cannot run as one op).
+    /// The block layer by layer, on any norm (what [`BasicBlock::forward`] does with group
+    /// norms).
     pub fn forward_by_layers(&self, x: Tensor<4>) -> Tensor<4> {
         let skip = match &self.downsample {
             Some(down) => down.forward(x.clone()),
@@ -316,11 +278,8 @@ impl Norm2d {
     /// `self(conv(x))`; a frozen batch norm is folded into the convolution.
     pub fn after(&self, conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         match self {
-            Self::Frozen(bn) => {
-                let (scale, shift) = bn.folded();
-                conv2d_affine(conv, x, scale, shift)
-            }
-            Self::Group(gn) => gn.forward(conv2d(conv, x)),
+            Self::Frozen(bn) => ops::conv::forward_affine(&bn.after(conv), x),
+            Self::Group(gn) => gn.forward(ops::conv::forward(conv, x)),
         }
     }
 }
@@ -360,6 +319,12 @@ impl FrozenBatchNorm2d {
         let scale = self.weight.val() / (self.running_var.val() + NORM_EPS).sqrt();
         let shift = self.bias.val() - self.running_mean.val() * scale.clone();
         (scale, shift)
+    }
+
+    /// `conv` followed by this norm, as one convolution and affine.
+    pub fn after<'c>(&self, conv: &'c Conv2d) -> ConvAffine<'c> {
+        let (scale, shift) = self.folded();
+        ConvAffine { conv, scale, shift }
     }
 
     /// Normalize `[B, C, H, W]`.

@@ -1,266 +1,35 @@
 //! ACT's transformer at inference (encoder, decoder, final norm, action head) on
-//! [`super::sgemm`], with residuals added in the products' output and the norms in place.
+//! [`zm_kernels::packed`] ([`super::sgemm`] with the weights packed once), with residuals
+//! added in the products' output and the norms in place: this module reads zm-model's
+//! [`Act`] into those pieces.
 //!
 //! Why: after the trunk moved to [`super::sgemm`], burn flex's matmul (the `gemm` crate) under
 //! the encoder's projections and feed-forward was a quarter of ACT's latency. Built only for
 //! what ACT runs at inference (post-norm, ReLU, no padding mask, dropout off); any other
 //! configuration keeps the burn modules. Checked against them in `tests/fast_act.rs`.
 
-use burn::nn::{LayerNorm, Linear};
-use rayon::prelude::*;
+use zm_kernels::packed::{
+    Attention, AttentionInputs, Dense, Mlp, Norm, plus_positions, self_attention_sublayer,
+};
 use zm_model::act::Act;
 use zm_model::act::attention::MultiHeadAttention;
 use zm_model::act::config::FeedForwardActivation;
 use zm_model::act::transformer::{DecoderLayer, EncoderLayer, FeedForward, LAYER_NORM_EPSILON};
 
 use super::conv::{recycle, take};
-use super::sgemm::{self, Epilogue, Lhs, PackedRhs, Run};
 
-fn host<const D: usize>(t: burn::tensor::Tensor<D>) -> Option<Vec<f32>> {
-    t.into_data().try_into_vec::<f32>().ok()
+fn attention(att: &MultiHeadAttention) -> Option<Attention> {
+    let projections = [&att.q_proj, &att.k_proj, &att.v_proj, &att.out_proj];
+    Attention::new(projections, att.n_heads)
 }
 
-/// `x·W + b` with `W` packed.
-#[derive(Debug, Clone)]
-struct Dense {
-    weight: PackedRhs,
-    bias: Vec<f32>,
+fn mlp(ff: &FeedForward) -> Option<Mlp> {
+    matches!(ff.activation, FeedForwardActivation::Relu).then_some(())?;
+    Mlp::new(&ff.linear1, &ff.linear2)
 }
 
-impl Dense {
-    fn new(linear: &Linear) -> Option<Self> {
-        let [k, n] = linear.weight.val().dims();
-        let bias = match &linear.bias {
-            Some(b) => host(b.val())?,
-            None => vec![0.0; n],
-        };
-        let weight = PackedRhs::new(&host(linear.weight.val())?, k, n)?;
-        Some(Self { weight, bias })
-    }
-
-    fn width(&self) -> usize {
-        self.weight.n()
-    }
-
-    /// `x [rows, k] → relu?(x·W + b (+ residual))`, `[rows, n]`.
-    fn forward(&self, x: &[f32], residual: Option<&[f32]>, relu: bool) -> Vec<f32> {
-        let (k, n) = (self.weight.k(), self.weight.n());
-        let rows = x.len() / k;
-        let mut out = take(rows * n);
-        let offsets = Lhs::dense_offsets(rows, k);
-        let lhs = Lhs {
-            data: x,
-            row_offsets: &offsets,
-            runs: &ONE_RUN,
-            run_len: k,
-        };
-        let epilogue = Epilogue {
-            bias: Some(&self.bias),
-            residual,
-            relu,
-        };
-        sgemm::gemm(&lhs, &self.weight, &mut out, n, epilogue);
-        out
-    }
-}
-
-/// A dense left-hand side is one run from each row's start.
-const ONE_RUN: [Run; 1] = [Run {
-    offset: 0,
-    rhs_row: 0,
-}];
-
-/// Layer norm over the last dimension, in place.
-#[derive(Debug, Clone)]
-struct Norm {
-    gamma: Vec<f32>,
-    beta: Vec<f32>,
-}
-
-impl Norm {
-    fn new(norm: &LayerNorm) -> Option<Self> {
-        let gamma = host(norm.gamma.val())?;
-        let beta = match &norm.beta {
-            Some(b) => host(b.val())?,
-            None => vec![0.0; gamma.len()],
-        };
-        Some(Self { gamma, beta })
-    }
-
-    fn apply(&self, x: &mut [f32]) {
-        let d = self.gamma.len();
-        x.par_chunks_mut(d).for_each(|row| {
-            let mean = row.iter().sum::<f32>() / d as f32;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
-            let inv = 1.0 / (var + LAYER_NORM_EPSILON as f32).sqrt();
-            for ((v, g), b) in row.iter_mut().zip(&self.gamma).zip(&self.beta) {
-                *v = (*v - mean) * inv * g + b;
-            }
-        });
-    }
-}
-
-/// Multi-head attention with its output projection.
-#[derive(Debug, Clone)]
-struct Attention {
-    q: Dense,
-    k: Dense,
-    v: Dense,
-    out: Dense,
-    heads: usize,
-}
-
-/// The attention's inputs, `[batch, rows, d]` each.
-struct AttentionInputs<'a> {
-    query: &'a [f32],
-    key: &'a [f32],
-    value: &'a [f32],
-    batch: usize,
-}
-
-impl Attention {
-    fn new(att: &MultiHeadAttention) -> Option<Self> {
-        Some(Self {
-            q: Dense::new(&att.q_proj)?,
-            k: Dense::new(&att.k_proj)?,
-            v: Dense::new(&att.v_proj)?,
-            out: Dense::new(&att.out_proj)?,
-            heads: att.n_heads,
-        })
-    }
-
-    /// `out_proj(softmax(q·kᵀ/√d_head)·v) + residual`, `[batch, lq, d]`.
-    fn forward(&self, inputs: &AttentionInputs<'_>, residual: &[f32]) -> Vec<f32> {
-        let q = self.q.forward(inputs.query, None, false);
-        let k = self.k.forward(inputs.key, None, false);
-        let v = self.v.forward(inputs.value, None, false);
-        let d = self.q.width();
-        let (lq, lk) = (q.len() / (inputs.batch * d), k.len() / (inputs.batch * d));
-        let hd = d / self.heads;
-        let pairs: Vec<(usize, Vec<f32>)> = (0..inputs.batch * self.heads)
-            .into_par_iter()
-            .map(|pair| {
-                let (b, h) = (pair / self.heads, pair % self.heads);
-                let col = h * hd;
-                let q_rows: Vec<usize> = (0..lq).map(|i| (b * lq + i) * d + col).collect();
-                let keys_t = PackedRhs::from_fn(hd, lk, |c, j| k[(b * lk + j) * d + col + c])
-                    .expect("AVX-512 was found when the transformer was built");
-                let mut scores = vec![0.0f32; lq * lk];
-                let lhs = Lhs {
-                    data: &q,
-                    row_offsets: &q_rows,
-                    runs: &ONE_RUN,
-                    run_len: hd,
-                };
-                sgemm::gemm_on_this_thread(&lhs, &keys_t, &mut scores, lk, Epilogue::default());
-                softmax_rows(&mut scores, lk, 1.0 / (hd as f32).sqrt());
-                let values = PackedRhs::from_fn(lk, hd, |j, c| v[(b * lk + j) * d + col + c])
-                    .expect("AVX-512 was found when the transformer was built");
-                let mut context = vec![0.0f32; lq * hd];
-                let weights = Lhs {
-                    data: &scores,
-                    row_offsets: &Lhs::dense_offsets(lq, lk),
-                    runs: &ONE_RUN,
-                    run_len: lk,
-                };
-                sgemm::gemm_on_this_thread(
-                    &weights,
-                    &values,
-                    &mut context,
-                    hd,
-                    Epilogue::default(),
-                );
-                (pair, context)
-            })
-            .collect();
-        let mut context = take(inputs.batch * lq * d);
-        for (pair, part) in pairs {
-            let (b, h) = (pair / self.heads, pair % self.heads);
-            for (i, row) in part.chunks_exact(hd).enumerate() {
-                context[(b * lq + i) * d + h * hd..][..hd].copy_from_slice(row);
-            }
-        }
-        recycle(q);
-        recycle(k);
-        recycle(v);
-        let out = self.out.forward(&context, Some(residual), false);
-        recycle(context);
-        out
-    }
-}
-
-/// `norm(x + attention(x + pos, x + pos, x))`: the self-attention sub-layer of both blocks,
-/// post-norm. Consumes `x`.
-fn self_attention_sublayer(
-    attention: &Attention,
-    norm: &Norm,
-    x: Vec<f32>,
-    pos: &[f32],
-    batch: usize,
-) -> Vec<f32> {
-    let qk = plus_positions(&x, pos);
-    let inputs = AttentionInputs {
-        query: &qk,
-        key: &qk,
-        value: &x,
-        batch,
-    };
-    let mut h = attention.forward(&inputs, &x);
-    recycle(qk);
-    recycle(x);
-    norm.apply(&mut h);
-    h
-}
-
-/// `softmax(scale · row)` for every row of `width`, in place.
-fn softmax_rows(x: &mut [f32], width: usize, scale: f32) {
-    for row in x.chunks_exact_mut(width) {
-        let max = row.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)) * scale;
-        let mut sum = 0.0;
-        for v in row.iter_mut() {
-            *v = (*v * scale - max).exp();
-            sum += *v;
-        }
-        row.iter_mut().for_each(|v| *v /= sum);
-    }
-}
-
-/// `linear2(relu(linear1(x))) + x`.
-#[derive(Debug, Clone)]
-struct Mlp {
-    up: Dense,
-    down: Dense,
-}
-
-impl Mlp {
-    fn new(ff: &FeedForward) -> Option<Self> {
-        matches!(ff.activation, FeedForwardActivation::Relu).then_some(())?;
-        Some(Self {
-            up: Dense::new(&ff.linear1)?,
-            down: Dense::new(&ff.linear2)?,
-        })
-    }
-
-    fn forward_plus_input(&self, x: &[f32]) -> Vec<f32> {
-        let hidden = self.up.forward(x, None, true);
-        let out = self.down.forward(&hidden, Some(x), false);
-        recycle(hidden);
-        out
-    }
-}
-
-/// `x + pos`, with `pos` `[rows, d]` repeated over the batch.
-fn plus_positions(x: &[f32], pos: &[f32]) -> Vec<f32> {
-    let mut out = take(x.len());
-    for (dst, (src, p)) in out
-        .chunks_exact_mut(pos.len())
-        .zip(x.chunks_exact(pos.len()).map(|s| (s, pos)))
-    {
-        for ((o, a), b) in dst.iter_mut().zip(src).zip(p) {
-            *o = a + b;
-        }
-    }
-    out
+fn norm(norm: &burn::nn::LayerNorm) -> Option<Norm> {
+    Norm::new(norm, LAYER_NORM_EPSILON)
 }
 
 #[derive(Debug, Clone)]
@@ -275,10 +44,10 @@ impl EncoderBlock {
     fn new(layer: &EncoderLayer) -> Option<Self> {
         (!layer.pre_norm).then_some(())?;
         Some(Self {
-            attention: Attention::new(&layer.self_attn)?,
-            mlp: Mlp::new(&layer.ff)?,
-            norm1: Norm::new(&layer.norm1)?,
-            norm2: Norm::new(&layer.norm2)?,
+            attention: attention(&layer.self_attn)?,
+            mlp: mlp(&layer.ff)?,
+            norm1: norm(&layer.norm1)?,
+            norm2: norm(&layer.norm2)?,
         })
     }
 
@@ -310,13 +79,13 @@ impl DecoderBlock {
     fn new(layer: &DecoderLayer) -> Option<Self> {
         (!layer.pre_norm).then_some(())?;
         Some(Self {
-            self_attention: Attention::new(&layer.self_attn)?,
-            cross_attention: Attention::new(&layer.multihead_attn)?,
-            mlp: Mlp::new(&layer.ff)?,
+            self_attention: attention(&layer.self_attn)?,
+            cross_attention: attention(&layer.multihead_attn)?,
+            mlp: mlp(&layer.ff)?,
             norms: [
-                Norm::new(&layer.norm1)?,
-                Norm::new(&layer.norm2)?,
-                Norm::new(&layer.norm3)?,
+                norm(&layer.norm1)?,
+                norm(&layer.norm2)?,
+                norm(&layer.norm3)?,
             ],
         })
     }
@@ -381,7 +150,7 @@ impl FastTransformer {
                 .iter()
                 .map(DecoderBlock::new)
                 .collect::<Option<_>>()?,
-            decoder_norm: Norm::new(&act.decoder.norm)?,
+            decoder_norm: norm(&act.decoder.norm)?,
             action_head: Dense::new(&act.action_head)?,
         })
     }

@@ -6,15 +6,10 @@
 
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear};
-use burn::tensor::activation::softmax;
-use burn::tensor::module::attention;
-use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Bool, Device, Tensor};
 
-use super::attention_core::{self, attention_core};
 use super::init::{WeightInit, linear, zero_bias};
-use crate::dropout::flex_mask;
-use crate::row_linear;
+use crate::ops;
 
 /// Scaled dot-product attention over `n_heads` heads, with dropout on the attention weights.
 #[derive(Module, Debug)]
@@ -60,11 +55,11 @@ impl MultiHeadAttention {
         }
     }
 
-    /// `query [B, Lq, D]`, `key` and `value [B, Lk, D]` → `[B, Lq, D]`.
+    /// `query [B, Lq, D]`, `key` and `value [B, Lk, D]` → `[B, Lq, D]`:
+    /// `out_proj(attention(q_proj(query), k_proj(key), v_proj(value)))`, the attention per head
+    /// `dropout(softmax(q·kᵀ/√d_head + mask)) · v` ([`ops::attention`]).
     ///
     /// `key_padding_mask [B, Lk]` is `true` where a key is padding and must get no weight.
-    /// Off the autodiff device (inference, where dropout does nothing) this runs burn's fused
-    /// attention kernel; otherwise softmax(q·kᵀ/√d_head) with dropout, step by step.
     pub fn forward(
         &self,
         query: Tensor<3>,
@@ -72,50 +67,13 @@ impl MultiHeadAttention {
         value: Tensor<3>,
         key_padding_mask: Option<Tensor<2, Bool>>,
     ) -> Tensor<3> {
-        let [b, lq, d] = query.dims();
-        let lk = key.dims()[1];
-        let (h, hd) = (self.n_heads, d / self.n_heads);
-        let (q, k, v) = (
-            row_linear::forward(&self.q_proj, query),
-            row_linear::forward(&self.k_proj, key),
-            row_linear::forward(&self.v_proj, value),
+        let qkv = (
+            ops::linear::forward(&self.q_proj, query),
+            ops::linear::forward(&self.k_proj, key),
+            ops::linear::forward(&self.v_proj, value),
         );
-        let mask = attention_core::available()
-            .then(|| flex_mask(&self.dropout, &q.device()))
-            .flatten();
-        if let Some(dropout) = mask {
-            // Training on flex: every head in one op, read in place from the projections.
-            let context = attention_core((q, k, v), key_padding_mask, h, dropout);
-            return row_linear::forward(&self.out_proj, context);
-        }
-        let heads = |x: Tensor<3>, l: usize| x.reshape([b, l, h, hd]).swap_dims(1, 2);
-        let (q, k, v) = (heads(q, lq), heads(k, lk), heads(v, lk));
-        let mask = key_padding_mask.map(|m| m.reshape([b, 1, 1, lk]).expand([b, h, lq, lk]));
-        let context = if q.device().is_autodiff() {
-            self.attend_stepwise(q, k, v, mask)
-        } else {
-            attention(q, k, v, mask, None, AttentionModuleOptions::default())
-        };
-        self.out_proj
-            .forward(context.swap_dims(1, 2).reshape([b, lq, d]))
-    }
-
-    /// Per-head `softmax(q·kᵀ/√d_head) · v` on `[B, H, L, d_head]`, with dropout on the weights
-    /// and `-inf` where `mask` is `true`.
-    fn attend_stepwise(
-        &self,
-        q: Tensor<4>,
-        k: Tensor<4>,
-        v: Tensor<4>,
-        mask: Option<Tensor<4, Bool>>,
-    ) -> Tensor<4> {
-        let hd = q.dims()[3];
-        let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / (hd as f64).sqrt());
-        let scores = match mask {
-            Some(mask) => scores.mask_fill(mask, f32::NEG_INFINITY),
-            None => scores,
-        };
-        crate::dropout::dropout(&self.dropout, softmax(scores, 3)).matmul(v)
+        let context = ops::attention::forward(qkv, key_padding_mask, self.n_heads, &self.dropout);
+        ops::linear::forward(&self.out_proj, context)
     }
 }
 
@@ -190,24 +148,6 @@ mod tests {
         let want = reference(&att, &qv, &kv, lq, lk, d);
         let diff = crate::parity::max_abs_diff(&out, &want);
         assert!(diff < 1e-5, "{diff}");
-    }
-
-    #[test]
-    fn fused_and_stepwise_paths_agree() {
-        let dev = Device::flex();
-        let att = MultiHeadAttention::new(8, 2, 0.0, WeightInit::Xavier, &dev);
-        let r = |s: [usize; 4]| Tensor::<4>::random(s, Distribution::Default, &dev);
-        let (q, k, v) = (r([2, 2, 3, 4]), r([2, 2, 5, 4]), r([2, 2, 5, 4]));
-        let pad = vec![
-            false, false, false, true, true, false, false, false, false, true,
-        ];
-        let mask = Tensor::<2, Bool>::from_bool(TensorData::new(pad, [2, 5]), &dev)
-            .reshape([2, 1, 1, 5])
-            .expand([2, 2, 3, 5]);
-        let step = att.attend_stepwise(q.clone(), k.clone(), v.clone(), Some(mask.clone()));
-        let fused = attention(q, k, v, Some(mask), None, AttentionModuleOptions::default());
-        let diff = (step - fused).abs().max().into_scalar::<f32>();
-        assert!(diff < 1e-6, "{diff}");
     }
 
     #[test]

@@ -5,15 +5,12 @@
 //! processor does), state and actions z-scored by the caller.
 
 pub mod attention;
-pub mod attention_core;
-pub mod bias_relu_dropout;
 pub mod config;
 pub mod cvae;
 pub mod init;
 pub mod loss;
 pub mod model;
 pub mod position;
-pub mod residual_norm;
 pub mod transformer;
 
 pub use config::{ActConfig, ActConfigError, FeedForwardActivation};

@@ -226,7 +226,7 @@ impl Act {
         let feats = self
             .backbone
             .forward(images.reshape([b * n_cam, c, h_img, w_img]));
-        let feats = crate::fast_conv::conv2d(&self.encoder_img_feat_input_proj, feats);
+        let feats = crate::ops::conv::forward(&self.encoder_img_feat_input_proj, feats);
         let [_, _, h, w] = feats.dims();
         let tokens = feats
             .reshape([b, n_cam, d, h * w])

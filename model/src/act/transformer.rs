@@ -5,16 +5,12 @@
 
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
-use burn::tensor::activation::{gelu, relu};
 use burn::tensor::{Bool, Device, Tensor};
 
 use super::attention::MultiHeadAttention;
-use super::bias_relu_dropout::bias_relu_dropout;
 use super::config::{ActConfig, FeedForwardActivation};
 use super::init::{WeightInit, linear};
-use super::residual_norm::residual_norm;
-use crate::dropout::flex_mask;
-use crate::row_linear;
+use crate::ops;
 
 /// `x + pos`, broadcasting a `[1, L, D]` table over the batch.
 fn with_pos(x: Tensor<3>, pos: Option<&Tensor<3>>) -> Tensor<3> {
@@ -49,35 +45,31 @@ impl FeedForward {
         }
     }
 
-    /// `[B, L, D] → [B, L, D]`.
+    /// `[B, L, D] → [B, L, D]`: `linear2(dropout(act(linear1(x))))` ([`ops::feed_forward`]).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let relu_bias = match self.activation {
-            FeedForwardActivation::Relu => self.linear1.bias.as_ref().map(|b| b.val()),
-            FeedForwardActivation::Gelu => None,
-        };
-        // The mask seed is drawn only when the op runs (the fallback's dropout draws its own).
-        let fused = relu_bias
-            .and_then(|bias| flex_mask(&self.dropout, &x.device()).map(|mask| (bias, mask)));
-        if let Some((bias, (keep, seed))) = fused {
-            // Training on flex: the bias, ReLU and dropout as one op (`bias_relu_dropout`).
-            let h = row_linear::forward_no_bias(self.linear1.weight.val(), x);
-            let [b, l, n] = h.dims();
-            let h = bias_relu_dropout(h.reshape([b * l, n]), bias, keep, seed);
-            return row_linear::forward(&self.linear2, h.reshape([b, l, n]));
-        }
-        let h = self.linear1.forward(x);
-        let h = match self.activation {
-            FeedForwardActivation::Relu => relu(h),
-            FeedForwardActivation::Gelu => gelu(h),
-        };
-        self.linear2
-            .forward(crate::dropout::dropout(&self.dropout, h))
+        let linears = (&self.linear1, &self.linear2);
+        ops::feed_forward::forward(linears, self.activation, &self.dropout, x)
     }
 }
 
 /// The epsilon of every layer norm in ACT (PyTorch's default), for code that re-implements
 /// the norms (burn keeps the module's own private).
 pub const LAYER_NORM_EPSILON: f64 = 1e-5;
+
+/// `norm(x + dropout(branch))` ([`ops::residual_norm`]).
+fn residual_norm(
+    norm: &LayerNorm,
+    dropout: &Dropout,
+    x: Tensor<3>,
+    branch: Tensor<3>,
+) -> Tensor<3> {
+    ops::residual_norm::forward(norm, LAYER_NORM_EPSILON, dropout, x, branch)
+}
+
+/// `x + dropout(branch)` ([`ops::dropout`]).
+fn residual(dropout: &Dropout, x: Tensor<3>, branch: Tensor<3>) -> Tensor<3> {
+    x + ops::dropout::forward(dropout, branch)
+}
 
 fn layer_norm(d: usize, device: &Device) -> LayerNorm {
     LayerNormConfig::new(d)
@@ -133,11 +125,13 @@ impl EncoderLayer {
         if self.pre_norm {
             let h = self.norm1.forward(x.clone());
             let qk = with_pos(h.clone(), pos);
-            let x = x + self
-                .dropout1
-                .forward(self.self_attn.forward(qk.clone(), qk, h, mask));
+            let x = residual(
+                &self.dropout1,
+                x,
+                self.self_attn.forward(qk.clone(), qk, h, mask),
+            );
             let h = self.norm2.forward(x.clone());
-            x + crate::dropout::dropout(&self.dropout2, self.ff.forward(h))
+            residual(&self.dropout2, x, self.ff.forward(h))
         } else {
             let qk = with_pos(x.clone(), pos);
             let att = self.self_attn.forward(qk.clone(), qk, x.clone(), mask);
@@ -262,16 +256,17 @@ impl DecoderLayer {
             self.self_attn.forward(qk.clone(), qk, h, None)
         };
         if self.pre_norm {
-            let x = x.clone()
-                + crate::dropout::dropout(&self.dropout1, self_att(self.norm1.forward(x)));
-            let x = x.clone()
-                + self
-                    .dropout2
-                    .forward(self.cross(self.norm2.forward(x), ctx));
-            x.clone()
-                + self
-                    .dropout3
-                    .forward(self.ff.forward(self.norm3.forward(x)))
+            let x = residual(&self.dropout1, x.clone(), self_att(self.norm1.forward(x)));
+            let x = residual(
+                &self.dropout2,
+                x.clone(),
+                self.cross(self.norm2.forward(x), ctx),
+            );
+            residual(
+                &self.dropout3,
+                x.clone(),
+                self.ff.forward(self.norm3.forward(x)),
+            )
         } else {
             let x = residual_norm(&self.norm1, &self.dropout1, x.clone(), self_att(x));
             let x = residual_norm(&self.norm2, &self.dropout2, x.clone(), self.cross(x, ctx));

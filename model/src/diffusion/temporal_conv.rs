@@ -12,7 +12,7 @@ use burn::nn::PaddingConfig1d;
 use burn::nn::conv::{Conv1d, ConvTranspose1d};
 use burn::prelude::*;
 
-use crate::row_linear;
+use crate::ops::linear;
 
 /// `[B, C, T]` zero-padded by `pad` on both ends of the time axis.
 fn pad_time(x: Tensor<3>, pad: usize) -> Tensor<3> {
@@ -33,7 +33,7 @@ fn gemm_to_bct(
     t: usize,
 ) -> Tensor<3> {
     let [c_out, _] = w.dims();
-    let y = row_linear::matmul(w, cols)
+    let y = linear::matmul(w, cols)
         .reshape([c_out, b, t])
         .swap_dims(0, 1);
     match bias {
@@ -111,7 +111,7 @@ pub fn conv_transpose1d_gemm(up: &ConvTranspose1d, x: Tensor<3>) -> Tensor<3> {
     // xᵀ·W with the weight in its stored `[C_in, C_out·4]` layout (a transposed weight operand
     // would be copied first): [B·T, C_out·4] → [B, C_out, 4, T].
     let x_rows = x.swap_dims(1, 2).reshape([b * t, c_in]);
-    let taps = row_linear::matmul(x_rows, weight.reshape([c_in, c_out * k]))
+    let taps = linear::matmul(x_rows, weight.reshape([c_in, c_out * k]))
         .reshape([b, t, c_out, k])
         .permute([0, 2, 3, 1]);
     let tap = |j: usize| -> Tensor<3> { taps.clone().narrow(2, j, 1).reshape([b, c_out, t]) };

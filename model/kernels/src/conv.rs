@@ -1,6 +1,6 @@
-//! ResNet's convolutions on the project's own kernels ([`zm_conv`]) when the device is burn's
-//! flex CPU backend on an AVX-512 CPU, forward and (with the `autodiff` feature) backward;
-//! everywhere else burn's own `conv2d`.
+//! ResNet's convolutions on the project's own kernels ([`zm_conv`]) on burn's flex CPU backend
+//! with AVX-512, forward and (with the `autodiff` feature) backward (`zm-model`'s `ops::conv`
+//! runs burn's own `conv2d` everywhere else).
 //!
 //! Why: flex computes a convolution's weight gradient as a convolution whose kernel is the
 //! whole output map, which leaves its product 9 rows high (3×3 kernels) and spent a fifth of
@@ -15,11 +15,9 @@
 use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{DispatchDevice, Flex, backend_extension};
-use burn::nn::PaddingConfig2d;
-use burn::nn::conv::Conv2d;
+use burn::backend::{Flex, backend_extension};
+use burn::tensor::Tensor;
 use burn::tensor::ops::ConvOptions;
-use burn::tensor::{Device, Tensor};
 use zm_conv::{Conv, Geometry, recycle};
 
 use crate::channels_last::{contiguous_f32, f32_tensor, nhwc_of, release};
@@ -52,45 +50,11 @@ impl ChannelsLastConv for Flex {
     }
 }
 
-/// `conv(x)` for `conv`, on [`ChannelsLastConv`] when the device and the layer allow it
-/// (flex, AVX-512, square kernel, equal strides, symmetric padding, no dilation or groups),
-/// else burn's own forward.
-pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    let Some((stride, pad)) = supported(conv).filter(|_| uses_project_kernels(&x.device())) else {
-        return conv.forward(x);
-    };
-    let weight = conv.weight.val();
-    let bias = match &conv.bias {
-        Some(b) => b.val(),
-        None => Tensor::zeros([weight.dims()[0]], &x.device()),
-    };
-    project_conv(x, weight, bias, stride, pad)
-}
-
-/// `conv(x)·scale + shift` per output channel (a frozen batch norm after the convolution), with
-/// the affine folded into the weight and bias when the project's kernels run: exact up to
-/// rounding, and two whole-activation passes (and their backward) fewer per layer.
-pub fn conv2d_affine(conv: &Conv2d, x: Tensor<4>, scale: Tensor<1>, shift: Tensor<1>) -> Tensor<4> {
-    let [c] = scale.dims();
-    let Some((stride, pad)) = supported(conv).filter(|_| uses_project_kernels(&x.device())) else {
-        return conv.forward(x) * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1]);
-    };
-    let (weight, bias) = folded(conv, scale, shift);
-    project_conv(x, weight, bias, stride, pad)
-}
-
-/// The weight and bias of `conv(x)·scale + shift` (per output channel) as one convolution.
-pub(crate) fn folded(conv: &Conv2d, scale: Tensor<1>, shift: Tensor<1>) -> (Tensor<4>, Tensor<1>) {
-    let [c] = scale.dims();
-    let weight = conv.weight.val() * scale.clone().reshape([c, 1, 1, 1]);
-    let bias = match &conv.bias {
-        Some(b) => b.val() * scale + shift,
-        None => shift,
-    };
-    (weight, bias)
-}
-
-fn project_conv(
+/// `conv2d(x, weight) + bias` (weight `[c_out, c_in, k, k]`, bias `[c_out]`) with `stride`
+/// and `pad` on both axes, on [`ChannelsLastConv`]. The caller checks the device (flex, with
+/// AVX-512) and the geometry (square kernel, equal strides, symmetric padding below the
+/// kernel size, no dilation or groups); tensors the kernels do not take run on burn's conv2d.
+pub fn conv2d(
     x: Tensor<4>,
     weight: Tensor<4>,
     bias: Tensor<1>,
@@ -104,41 +68,6 @@ fn project_conv(
         stride,
         pad,
     ))
-}
-
-/// `(stride, pad)` when [`zm_conv`] covers the layer's geometry.
-pub(crate) fn supported(conv: &Conv2d) -> Option<(usize, usize)> {
-    let [_, _, kh, kw] = conv.weight.val().dims();
-    let pad = match conv.padding {
-        PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
-        PaddingConfig2d::Valid => 0,
-        _ => return None,
-    };
-    let plain = kh == kw
-        && conv.stride[0] == conv.stride[1]
-        && conv.dilation == [1, 1]
-        && conv.groups == 1
-        && pad < kh;
-    plain.then_some((conv.stride[0], pad))
-}
-
-/// Whether [`conv2d`] runs on the project's kernels on `device`: flex (with autodiff too, when
-/// this build has the `autodiff` feature) on a CPU with AVX-512.
-pub fn uses_project_kernels(device: &Device) -> bool {
-    zm_sgemm::avx512_available() && is_flex(device)
-}
-
-/// Whether `device` is flex, or autodiff over flex when this build has the `autodiff` feature.
-pub fn is_flex(device: &Device) -> bool {
-    match device.as_dispatch() {
-        DispatchDevice::Flex(_) => true,
-        #[cfg(feature = "autodiff")]
-        DispatchDevice::Autodiff(inner) => {
-            matches!(inner.clone().inner(), DispatchDevice::Flex(_))
-        }
-        #[allow(unreachable_patterns)]
-        _ => false,
-    }
 }
 
 fn options(stride: usize, pad: usize) -> ConvOptions<2> {

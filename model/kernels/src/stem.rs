@@ -16,9 +16,9 @@ use burn::backend::{Flex, backend_extension};
 use burn::tensor::{DType, Tensor};
 use zm_conv::{Geometry, Nhwc, max_pool_3x3_s2, recycle};
 
+use crate::basic_block::Folded;
 use crate::channels_last::{NhwcInput, channels_last_tensor, nhwc_of, release};
-use crate::fast_block::Folded;
-use crate::fast_conv::conv_of;
+use crate::conv::conv_of;
 
 /// The stem on the project's kernels; see the module docs.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
@@ -35,7 +35,7 @@ pub trait StemOps: burn::backend::Backend {
 }
 
 /// The stem on [`StemOps`]. The caller checks the device
-/// ([`crate::fast_conv::uses_project_kernels`]) and the pool (3×3, stride 2, padding 1);
+/// (flex, [`crate::device::avx512_available`]) and the pool (3×3, stride 2, padding 1);
 /// [`accepts`] checks the tensors.
 pub fn stem(x: Tensor<4>, (weight, bias): Folded, stride: usize, pad: usize) -> Tensor<4> {
     Tensor::<4>::from_dispatch(<burn::backend::Dispatch as StemOps>::zm_stem(
@@ -58,7 +58,7 @@ pub fn accepts(x: &Tensor<4>, (weight, bias): &Folded) -> bool {
         && bias.dims() == [c_out]
 }
 
-const ACCEPTED: &str = "zm_stem's inputs were checked by fast_stem::accepts";
+const ACCEPTED: &str = "zm_stem's inputs were checked by stem::accepts";
 
 impl StemOps for Flex {
     fn zm_stem(

@@ -16,14 +16,10 @@
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Flex, backend_extension};
-use burn::nn::{Dropout, LayerNorm};
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::{DType, Tensor};
 use rayon::prelude::*;
 
 use crate::channels_last::{contiguous_f32, f32_tensor};
-use crate::dropout::{flex_mask, scaled_keep_mask};
-
-use super::transformer::LAYER_NORM_EPSILON;
 
 /// The fused residual norm; see the module docs.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
@@ -41,43 +37,32 @@ pub trait ResidualNormOps: burn::backend::Backend {
     ) -> FloatTensor<Self>;
 }
 
-/// `norm(x + dropout(branch))` for `[B, L, D]` tensors: one fused op while `dropout` drops on
-/// flex (training), else burn's layers.
-pub fn residual_norm(
-    norm: &LayerNorm,
-    dropout: &Dropout,
-    x: Tensor<3>,
-    branch: Tensor<3>,
-) -> Tensor<3> {
-    let device = x.device();
-    let fusable =
-        x.dtype() == DType::F32 && branch.dtype() == DType::F32 && x.dims() == branch.dims();
-    // The mask seed is drawn only when the op runs (the fallback's dropout draws its own).
-    let fused = norm
-        .beta
-        .as_ref()
-        .filter(|_| fusable)
-        .and_then(|beta| flex_mask(dropout, &device).map(|mask| (beta.val(), mask)));
-    let Some((beta, (keep, seed))) = fused else {
-        return norm.forward(x + crate::dropout::dropout(dropout, branch));
-    };
-    let shape = x.shape();
-    let [b, l, d] = x.dims();
-    let mask = scaled_keep_mask(b * l * d, keep, seed);
-    let mask = Tensor::<2>::from_data(TensorData::new(mask, [b * l, d]), &device);
-    let rows = |t: Tensor<3>| t.reshape([b * l, d]).into_dispatch();
-    let y = <burn::backend::Dispatch as ResidualNormOps>::zm_residual_norm(
-        rows(x),
-        rows(branch),
-        mask.into_dispatch(),
-        norm.gamma.val().into_dispatch(),
-        beta.into_dispatch(),
-        LAYER_NORM_EPSILON,
-    );
-    Tensor::<2>::from_dispatch(y).reshape(shape)
+/// Whether [`residual_norm`] takes these tensors: f32, of one shape.
+pub fn accepts<const D: usize>(x: &Tensor<D>, branch: &Tensor<D>) -> bool {
+    x.dtype() == DType::F32 && branch.dtype() == DType::F32 && x.dims() == branch.dims()
 }
 
-const ACCEPTED: &str = "zm_residual_norm's inputs were checked by residual_norm";
+/// [`ResidualNormOps::zm_residual_norm`] on `[rows, d]` tensors; the caller checks the device
+/// (flex) and the tensors ([`accepts`]).
+pub fn residual_norm(
+    (x, branch, mask): (Tensor<2>, Tensor<2>, Tensor<2>),
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    epsilon: f64,
+) -> Tensor<2> {
+    Tensor::from_dispatch(
+        <burn::backend::Dispatch as ResidualNormOps>::zm_residual_norm(
+            x.into_dispatch(),
+            branch.into_dispatch(),
+            mask.into_dispatch(),
+            gamma.into_dispatch(),
+            beta.into_dispatch(),
+            epsilon,
+        ),
+    )
+}
+
+const ACCEPTED: &str = "zm_residual_norm takes f32 [rows, d] values and [d] gamma and beta";
 
 /// Rows per parallel task: a block's rows and outputs (16 × 512 floats each) stay in L1.
 const ROWS: usize = 16;

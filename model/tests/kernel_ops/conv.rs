@@ -1,12 +1,14 @@
-//! ResNet's convolutions on the project's kernels (`zm_model::fast_conv`) against burn's own
-//! conv2d: the same output, and (with the `autodiff` feature, which `zm-train` turns on) the
-//! same input and weight gradients, at every geometry ResNet-18 uses plus odd sizes and a bias.
+//! ResNet's convolutions on the project's kernels (`ops::conv::forward`, the kernel
+//! `zm_kernels::conv`) against `ops::conv::reference` (burn's own conv2d): the same output, and
+//! (with the `autodiff` feature, which `zm-train` turns on) the same input and weight
+//! gradients, at every geometry ResNet-18 uses plus odd sizes and a bias.
 
+use super::skipped_without_avx512;
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::tensor::{Device, Distribution, Tensor};
-use zm_model::fast_conv;
+use zm_model::ops;
 
 /// `(c_in, c_out, k, stride, pad, h, w, bias)`.
 type Case = (usize, usize, usize, usize, usize, usize, usize, bool);
@@ -34,27 +36,28 @@ fn worst(a: Tensor<4>, b: Tensor<4>) -> f32 {
 }
 
 #[test]
-fn the_forward_matches_burns_conv2d() {
+fn the_conv_forward_matches_its_reference() {
     let device = Device::flex();
-    if !fast_conv::uses_project_kernels(&device) {
-        eprintln!("skipped: no AVX-512 here, so conv2d is burn's own");
+    if skipped_without_avx512("the_conv_forward_matches_its_reference", &device) {
         return;
     }
     for case in CASES {
         let conv = layer(case, &device);
         let (c_in, .., h, w, _) = case;
         let x = Tensor::<4>::random([2, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
-        let err = worst(fast_conv::conv2d(&conv, x.clone()), conv.forward(x));
+        let err = worst(
+            ops::conv::forward(&conv, x.clone()),
+            ops::conv::reference(&conv, x),
+        );
         assert!(err < 1e-4, "{case:?}: {err}");
     }
 }
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn the_gradients_match_burns_conv2d() {
+fn the_conv_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
-    if !fast_conv::uses_project_kernels(&device) {
-        eprintln!("skipped: no AVX-512 here, so conv2d is burn's own");
+    if skipped_without_avx512("the_conv_gradients_match_its_reference", &device) {
         return;
     }
     for case in CASES {
@@ -77,8 +80,8 @@ fn the_gradients_match_burns_conv2d() {
             let dw = local.weight.val().grad(&grads).expect("dW");
             (dx, dw)
         };
-        let (dx, dw) = grads_of(&|c, x| fast_conv::conv2d(c, x));
-        let (want_dx, want_dw) = grads_of(&|c, x| c.forward(x));
+        let (dx, dw) = grads_of(&|c, x| ops::conv::forward(c, x));
+        let (want_dx, want_dw) = grads_of(&|c, x| ops::conv::reference(c, x));
         let (ex, ew) = (worst(dx, want_dx), worst(dw, want_dw));
         assert!(ex < 1e-3 && ew < 1e-3, "{case:?}: dx {ex}, dW {ew}");
     }

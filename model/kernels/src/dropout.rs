@@ -1,5 +1,6 @@
-//! Dropout whose keep-mask is drawn in parallel by ChaCha8 on flex (burn's `Dropout` on every
-//! other device), with the `1 / keep` scale folded into the mask.
+//! Dropout whose keep-mask is drawn in parallel by ChaCha8, with the `1 / keep` scale folded
+//! into the mask (`zm-model`'s `ops::dropout` runs it while training on flex, burn's `Dropout`
+//! on every other device).
 //!
 //! Why: burn's dropout draws its Bernoulli mask one element at a time from the device's
 //! generator (about 20 ns per value on flex), then multiplies twice (by the mask, then by the
@@ -9,40 +10,26 @@
 //! one product each way. The seed is drawn from the device's generator, so a seeded run stays
 //! deterministic (and the same for any number of threads).
 
-use burn::nn::Dropout;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::fast_conv::is_flex;
-
 /// Values per generator stream (each chunk has its own stream, so the mask does not depend on
 /// how the chunks are shared among threads).
-pub(crate) const CHUNK: usize = 1 << 16;
+pub const CHUNK: usize = 1 << 16;
 
-/// `layer`'s dropout of `input`: the identity outside training, as burn's.
-pub fn dropout<const D: usize>(layer: &Dropout, input: Tensor<D>) -> Tensor<D> {
+/// `input ⊙ mask` for the [`scaled_keep_mask`] of `keep` and `seed`: one product each way.
+pub fn dropout<const D: usize>(input: Tensor<D>, keep: f64, seed: u64) -> Tensor<D> {
     let device = input.device();
-    let Some((keep, seed)) = flex_mask(layer, &device) else {
-        return layer.forward(input);
-    };
     let shape = input.shape();
     let mask = scaled_keep_mask(shape.num_elements(), keep, seed);
     input * Tensor::<D>::from_data(TensorData::new(mask, shape), &device)
 }
 
-/// `(keep probability, mask seed)` when `layer` drops anything on `device` with the project's
-/// mask (training on flex), else `None`. Only then is a seed drawn from the device's generator.
-pub(crate) fn flex_mask(layer: &Dropout, device: &Device) -> Option<(f64, u64)> {
-    let drops =
-        layer.training.is_enabled() && device.is_autodiff() && layer.prob > 0.0 && is_flex(device);
-    drops.then(|| (1.0 - layer.prob, mask_seed(device)))
-}
-
 /// A mask seed from two 24-bit draws of the device's generator, so that masks follow the
 /// run's seed.
-fn mask_seed(device: &Device) -> u64 {
+pub fn mask_seed(device: &Device) -> u64 {
     let draws = Tensor::<1>::random([2], Distribution::Uniform(0.0, 1.0), device)
         .into_data()
         .try_to_vec::<f32>()
@@ -68,14 +55,15 @@ pub fn scaled_keep_mask(len: usize, keep: f64, seed: u64) -> Vec<f32> {
 
 /// The keep-or-drop draws of one [`CHUNK`] of a mask: ops that apply a mask as they compute
 /// (instead of reading a mask tensor) draw the same values as [`scaled_keep_mask`].
-pub(crate) struct KeepDraws {
+pub struct KeepDraws {
     rng: ChaCha8Rng,
     /// Kept when a uniform u32 falls below keep·2³².
     threshold: u64,
 }
 
 impl KeepDraws {
-    pub(crate) fn new(keep: f64, seed: u64, chunk: usize) -> Self {
+    /// The draws of chunk `chunk` of the mask of `keep` and `seed`.
+    pub fn new(keep: f64, seed: u64, chunk: usize) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(chunk as u64);
         let threshold = (keep * 4_294_967_296.0) as u64;
@@ -84,7 +72,7 @@ impl KeepDraws {
 
     /// Whether the next value is kept.
     #[inline]
-    pub(crate) fn next(&mut self) -> bool {
+    pub fn next(&mut self) -> bool {
         u64::from(self.rng.next_u32()) < self.threshold
     }
 }
@@ -122,14 +110,10 @@ mod tests {
 
     #[cfg(feature = "autodiff")]
     #[test]
-    fn the_gradient_is_the_mask_and_inference_passes_through() {
-        use burn::nn::DropoutConfig;
-        use burn::tensor::Device;
-
-        let layer = DropoutConfig::new(0.25).init();
+    fn the_gradient_is_the_mask() {
         let device = Device::flex().autodiff();
         let x = Tensor::<2>::ones([64, 300], &device).require_grad();
-        let y = dropout(&layer, x.clone());
+        let y = dropout(x.clone(), 0.75, 9);
         let grad = x.grad(&y.clone().sum().backward()).expect("dx");
         // With an input of ones the output is the mask itself, and so is the gradient.
         let (mask, grad) = (y.into_data(), grad.into_data());
@@ -137,8 +121,5 @@ mod tests {
         let values = mask.try_to_vec::<f32>().unwrap_or_default();
         let dropped = values.iter().filter(|&&v| v == 0.0).count() as f64 / values.len() as f64;
         assert!((dropped - 0.25).abs() < 0.03, "dropped {dropped}");
-        // Off the autodiff device (inference) nothing is dropped.
-        let plain = Tensor::<2>::ones([4, 5], &Device::flex());
-        assert_eq!(dropout(&layer, plain).sum().into_scalar::<f32>(), 20.0);
     }
 }

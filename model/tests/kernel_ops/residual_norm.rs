@@ -1,12 +1,12 @@
-//! ACT's fused post-norm `norm(x + mask ⊙ branch)` (`zm_model::act::residual_norm`) against
-//! burn's layer norm over the same sum: the same output and, with the `autodiff` feature, the
-//! same gradients of the input, the branch, `gamma` and `beta`.
+//! ACT's fused post-norm `norm(x + mask ⊙ branch)` (`zm_kernels::residual_norm`) against
+//! `ops::residual_norm::reference` (burn's layer norm over the same sum): the same output and,
+//! with the `autodiff` feature, the same gradients of the input, the branch, `gamma` and
+//! `beta`; and `ops::residual_norm::forward` drops only while training.
 
-use crate::support::{max_diff, ramp};
-use burn::backend::Dispatch;
+use super::{max_diff, ramp};
 use burn::nn::{DropoutConfig, LayerNormConfig};
 use burn::tensor::{Device, Tensor, TensorData};
-use zm_model::act::residual_norm::{ResidualNormOps, residual_norm};
+use zm_model::ops;
 
 fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
     ramp(shape, salt, (7.0, 1.5), device)
@@ -26,8 +26,9 @@ fn mask(device: &Device) -> Tensor<2> {
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn fused_norm_matches_burns_layer_norm_with_gradients() {
+fn fused_norm_matches_its_reference_with_gradients() {
     use burn::module::Param;
+    use zm_model::kernels::residual_norm::residual_norm;
     let device = Device::flex().autodiff();
     let mut norm = LayerNormConfig::new(D).with_epsilon(1e-5).init(&device);
     norm.gamma = Param::from_tensor(tensor([D], 4, &device) * 0.5 + 1.0);
@@ -38,25 +39,20 @@ fn fused_norm_matches_burns_layer_norm_with_gradients() {
     let branch = (tensor::<2>([ROWS, D], 2, &device) * 2.0).require_grad();
     let weights = tensor::<2>([ROWS, D], 3, &device);
 
-    let fused = Tensor::<2>::from_dispatch(<Dispatch as ResidualNormOps>::zm_residual_norm(
-        x.clone().into_dispatch(),
-        branch.clone().into_dispatch(),
-        mask(&device).into_dispatch(),
-        gamma.clone().into_dispatch(),
-        beta.clone().into_dispatch(),
-        1e-5,
-    ));
-    let by_layers = norm.forward(x.clone() + mask(&device) * branch.clone());
-    assert!(max_diff(fused.clone(), by_layers.clone()) < 1e-5, "forward");
+    let inputs = (x.clone(), branch.clone(), mask(&device));
+    let fused = residual_norm(inputs, gamma.clone(), beta.clone(), 1e-5);
+    let reference =
+        ops::residual_norm::reference(&norm, x.clone(), branch.clone(), |b| mask(&device) * b);
+    assert!(max_diff(fused.clone(), reference.clone()) < 1e-5, "forward");
 
     let fused_grads = (fused * weights.clone()).sum().backward();
-    let layer_grads = (by_layers * weights).sum().backward();
+    let reference_grads = (reference * weights).sum().backward();
     let pairs = [
-        ("x", x.grad(&fused_grads), x.grad(&layer_grads)),
+        ("x", x.grad(&fused_grads), x.grad(&reference_grads)),
         (
             "branch",
             branch.grad(&fused_grads),
-            branch.grad(&layer_grads),
+            branch.grad(&reference_grads),
         ),
     ];
     for (name, got, want) in pairs {
@@ -65,14 +61,14 @@ fn fused_norm_matches_burns_layer_norm_with_gradients() {
         assert!(d < 1e-4, "d{name}: {d}");
     }
     for (name, p) in [("gamma", &gamma), ("beta", &beta)] {
-        let (got, want) = (p.grad(&fused_grads), p.grad(&layer_grads));
+        let (got, want) = (p.grad(&fused_grads), p.grad(&reference_grads));
         let d = max_diff(got.expect(name), want.expect(name));
         assert!(d < 1e-4, "d{name}: {d}");
     }
 }
 
-/// Outside training the public function is burn's `norm(x + branch)`; while training it
-/// drops some of the branch (each output row is the norm of `x + m ⊙ branch` for a mask m).
+/// Outside training the op is its reference `norm(x + branch)`; while training it drops some
+/// of the branch (each output row is the norm of `x + m ⊙ branch` for a mask m).
 #[cfg(feature = "autodiff")]
 #[test]
 fn residual_norm_drops_only_while_training() {
@@ -84,8 +80,8 @@ fn residual_norm_drops_only_while_training() {
         tensor::<3>([1, ROWS, D], 2, &plain),
     );
     let norm = norm_of(&plain);
-    let want = norm.forward(x.clone() + branch.clone());
-    let got = residual_norm(&norm, &dropout, x, branch);
+    let want = ops::residual_norm::reference(&norm, x.clone(), branch.clone(), |b| b);
+    let got = ops::residual_norm::forward(&norm, 1e-5, &dropout, x, branch);
     assert!(max_diff(got, want.clone()) < 1e-6, "inference");
 
     let device = Device::flex().autodiff();
@@ -94,7 +90,7 @@ fn residual_norm_drops_only_while_training() {
         tensor::<3>([1, ROWS, D], 1, &device),
         tensor::<3>([1, ROWS, D], 2, &device),
     );
-    let trained = residual_norm(&norm, &dropout, x.clone(), branch.clone());
+    let trained = ops::residual_norm::forward(&norm, 1e-5, &dropout, x.clone(), branch.clone());
     let kept_none = norm.forward(x);
     let differs_from = |other: Tensor<3>| max_diff(trained.clone(), other) > 1e-3;
     assert!(

@@ -12,12 +12,10 @@
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Flex, backend_extension};
-use burn::nn::Linear;
 use burn::tensor::{DType, Tensor};
 use rayon::prelude::*;
 
 use crate::channels_last::{contiguous_f32, f32_tensor};
-use crate::fast_conv::is_flex;
 
 /// The linear layer's products; see the module docs.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
@@ -33,66 +31,21 @@ pub trait RowLinearOps: burn::backend::Backend {
     fn zm_linear_no_bias(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self>;
 }
 
-/// Whether the products run here: training on flex with f32 values whose last axis meets the
-/// weight's rows.
-fn applies<const D: usize>(x: &Tensor<D>, weight: &Tensor<2>) -> bool {
-    let device = x.device();
-    device.is_autodiff()
-        && is_flex(&device)
-        && x.dtype() == DType::F32
-        && weight.dtype() == DType::F32
-        && x.dims()[D - 1] == weight.dims()[0]
+/// Whether the products take these tensors: f32 values whose last axis meets the weight's
+/// rows (the caller checks the device: flex, training).
+pub fn accepts<const D: usize>(x: &Tensor<D>, weight: &Tensor<2>) -> bool {
+    x.dtype() == DType::F32 && weight.dtype() == DType::F32 && x.dims()[D - 1] == weight.dims()[0]
 }
 
-/// `layer.forward(x)` for `x [B, L, d_in]`, on the products here while training on flex.
-pub fn forward(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
-    let weight = layer.weight.val();
-    if !applies(&x, &weight) {
-        return layer.forward(x);
-    }
-    let [b, l, _] = x.dims();
-    let d_out = weight.dims()[1];
-    let rows = x.reshape([b * l, weight.dims()[0]]).into_dispatch();
-    let y = match &layer.bias {
-        Some(bias) => <burn::backend::Dispatch as RowLinearOps>::zm_linear(
-            rows,
-            weight.into_dispatch(),
-            bias.val().into_dispatch(),
-        ),
-        None => <burn::backend::Dispatch as RowLinearOps>::zm_linear_no_bias(
-            rows,
-            weight.into_dispatch(),
-        ),
-    };
-    Tensor::<2>::from_dispatch(y).reshape([b, l, d_out])
-}
-
-/// `x·weight` (no bias) for `x [B, L, d_in]`, on the products here while training on flex.
-pub fn forward_no_bias(weight: Tensor<2>, x: Tensor<3>) -> Tensor<3> {
-    if !applies(&x, &weight) {
-        return burn::tensor::module::linear(x, weight, None);
-    }
-    let [b, l, _] = x.dims();
-    let [d_in, d_out] = weight.dims();
-    let y = <burn::backend::Dispatch as RowLinearOps>::zm_linear_no_bias(
-        x.reshape([b * l, d_in]).into_dispatch(),
-        weight.into_dispatch(),
-    );
-    Tensor::<2>::from_dispatch(y).reshape([b, l, d_out])
-}
-
-/// `a·b` for `a [m, k]` and `b [k, n]`, on the products here while training on flex (the
-/// bias-free layer with `a` as its input and `b` as its weight).
-pub fn matmul(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
-    if !applies(&a, &b) {
-        return a.matmul(b);
-    }
-    Tensor::from_dispatch(
-        <burn::backend::Dispatch as RowLinearOps>::zm_linear_no_bias(
-            a.into_dispatch(),
-            b.into_dispatch(),
-        ),
-    )
+/// `x·weight (+ bias)` for `x [rows, d_in]`, `weight [d_in, d_out]`, `bias [d_out]`, on
+/// [`RowLinearOps`] ([`accepts`] checks the tensors).
+pub fn linear(x: Tensor<2>, weight: Tensor<2>, bias: Option<Tensor<1>>) -> Tensor<2> {
+    type Ops = burn::backend::Dispatch;
+    let (x, weight) = (x.into_dispatch(), weight.into_dispatch());
+    Tensor::from_dispatch(match bias {
+        Some(bias) => <Ops as RowLinearOps>::zm_linear(x, weight, bias.into_dispatch()),
+        None => <Ops as RowLinearOps>::zm_linear_no_bias(x, weight),
+    })
 }
 
 const ACCEPTED: &str = "zm_linear takes f32 [rows, d_in] inputs and a [d_in, d_out] weight";

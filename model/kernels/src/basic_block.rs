@@ -16,7 +16,7 @@ use burn::tensor::Tensor;
 use zm_conv::{Geometry, Nhwc, recycle};
 
 use crate::channels_last::{NhwcInput, channels_last_tensor, contiguous_f32, nhwc_of, release};
-use crate::fast_conv::conv_of;
+use crate::conv::conv_of;
 
 /// One residual block on the project's kernels; see the module docs.
 #[backend_extension(Flex, Autodiff: cfg(feature = "autodiff"))]
@@ -51,7 +51,7 @@ pub trait ResidualBlockOps: burn::backend::Backend {
 pub type Folded = (Tensor<4>, Tensor<1>);
 
 /// The block on [`ResidualBlockOps`]. The caller checks that the project's kernels run on
-/// `x`'s device ([`crate::fast_conv::uses_project_kernels`]) and that the geometry is a
+/// `x`'s device (flex, [`crate::device::avx512_available`]) and that the geometry is a
 /// basic block's (see [`ResidualBlockOps::zm_basic_block`]); [`accepts`] checks the tensors.
 pub fn basic_block(
     x: Tensor<4>,
@@ -136,7 +136,7 @@ fn inference(x: &FlexTensor, weights: &BlockWeights<'_>) -> FlexTensor {
     channels_last_tensor(y)
 }
 
-const ACCEPTED: &str = "zm_basic_block's inputs were checked by fast_block::accepts";
+const ACCEPTED: &str = "zm_basic_block's inputs were checked by basic_block::accepts";
 
 /// A block's weights and biases, borrowed.
 struct BlockWeights<'a> {

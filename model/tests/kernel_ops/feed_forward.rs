@@ -1,13 +1,13 @@
-//! The feed-forward block's fused `dropout(relu(h + bias))`
-//! (`zm_model::act::bias_relu_dropout`) against burn's ops with the same mask
-//! (`zm_model::dropout::scaled_keep_mask` of the same seed): the same output and, with the
-//! `autodiff` feature, the same gradients of `h` and the bias.
+//! The feed-forward block's fused `dropout(relu(h + bias))` (`zm_kernels::bias_relu_dropout`)
+//! against `ops::feed_forward::activation_reference` with the same mask (the kernels'
+//! `scaled_keep_mask` of the same seed): the same output and, with the `autodiff` feature, the
+//! same gradients of `h` and the bias.
 
-use crate::support::{max_diff, ramp};
-use burn::tensor::activation::relu;
+use super::{max_diff, ramp};
 use burn::tensor::{Device, Tensor, TensorData};
-use zm_model::act::bias_relu_dropout::bias_relu_dropout;
-use zm_model::dropout::scaled_keep_mask;
+use zm_model::kernels::bias_relu_dropout::bias_relu_dropout;
+use zm_model::kernels::dropout::scaled_keep_mask;
+use zm_model::ops;
 
 /// 37 rows of 2000: more than one mask chunk (65 536 values), which ends mid-row.
 const ROWS: usize = 37;
@@ -22,11 +22,11 @@ fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Te
 fn by_layers(h: Tensor<2>, bias: Tensor<1>, device: &Device) -> Tensor<2> {
     let mask = scaled_keep_mask(ROWS * N, KEEP, SEED);
     let mask = Tensor::<2>::from_data(TensorData::new(mask, [ROWS, N]), device);
-    relu(h + bias.unsqueeze::<2>()) * mask
+    ops::feed_forward::activation_reference(h, bias, |a| a * mask)
 }
 
 #[test]
-fn fused_activation_matches_burns_ops() {
+fn fused_activation_matches_its_reference() {
     let device = Device::flex();
     let (h, bias) = (tensor([ROWS, N], 1, &device), tensor([N], 2, &device));
     let got = bias_relu_dropout(h.clone(), bias.clone(), KEEP, SEED);
@@ -41,7 +41,7 @@ fn fused_activation_matches_burns_ops() {
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn fused_activation_gradients_match_burns() {
+fn fused_activation_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
     let h = tensor::<2>([ROWS, N], 1, &device).require_grad();
     let bias = tensor::<1>([N], 2, &device).require_grad();

@@ -1,12 +1,14 @@
-//! ResNet's basic block as one op (`zm_model::fast_block`) against the same block layer by
-//! layer: the same output, and (with the `autodiff` feature) the same gradients of the input
-//! and of every convolution weight, for an identity skip and a strided 1×1 skip, chained so
-//! that the second block reads the first one's channels-last output.
+//! ResNet's basic block and stem as one op each (`ops::basic_block::forward`,
+//! `ops::stem::forward`; the kernels `zm_kernels::basic_block`, `zm_kernels::stem`) against
+//! their references on burn's ops: the same output, and (with the `autodiff` feature) the same
+//! gradients of the input and of every convolution weight, for an identity skip and a strided
+//! 1×1 skip, chained so that the second block reads the first one's channels-last output.
 
+use super::skipped_without_avx512;
 use burn::module::Param;
 use burn::tensor::{Device, Distribution, Tensor};
-use zm_model::fast_conv;
-use zm_model::resnet::{BasicBlock, Norm2d, NormKind};
+use zm_model::ops;
+use zm_model::resnet::{BasicBlock, Norm2d, NormKind, ResNet18, ResNetConfig};
 
 /// A strided block with a downsampling skip, then an identity block, with batch norms that
 /// are not the identity.
@@ -38,6 +40,12 @@ fn blocks(device: &Device) -> [BasicBlock; 2] {
     blocks
 }
 
+/// `block` on `ops::basic_block::reference`.
+fn reference(block: &BasicBlock, x: Tensor<4>) -> Tensor<4> {
+    let (conv1, conv2, down) = block.frozen_convs().expect("frozen batch norms");
+    ops::basic_block::reference(x, (&conv1, &conv2, down.as_ref()))
+}
+
 fn worst<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
     (a - b).abs().max().into_scalar()
 }
@@ -47,16 +55,15 @@ fn input(device: &Device) -> Tensor<4> {
 }
 
 #[test]
-fn the_forward_matches_the_layers() {
+fn the_block_matches_its_reference() {
     let device = Device::flex();
-    if !fast_conv::uses_project_kernels(&device) {
-        eprintln!("skipped: no AVX-512 here, so blocks run layer by layer");
+    if skipped_without_avx512("the_block_matches_its_reference", &device) {
         return;
     }
     let [a, b] = blocks(&device);
     let x = input(&device);
     let fused = b.forward(a.forward(x.clone()));
-    let layers = b.forward_by_layers(a.forward_by_layers(x));
+    let layers = reference(&b, reference(&a, x));
     assert_eq!(fused.dims(), [2, 6, 5, 6]);
     let err = worst(fused, layers);
     assert!(err < 1e-4, "{err}");
@@ -64,10 +71,9 @@ fn the_forward_matches_the_layers() {
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn the_gradients_match_the_layers() {
+fn the_block_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
-    if !fast_conv::uses_project_kernels(&device) {
-        eprintln!("skipped: no AVX-512 here, so blocks run layer by layer");
+    if skipped_without_avx512("the_block_gradients_match_its_reference", &device) {
         return;
     }
     let [a, b] = blocks(&device);
@@ -82,7 +88,7 @@ fn the_gradients_match_the_layers() {
         let y = if fused {
             b.forward(a.forward(x.clone()))
         } else {
-            b.forward_by_layers(a.forward_by_layers(x.clone()))
+            reference(&b, reference(&a, x.clone()))
         };
         let grads = probe(y).backward();
         let down = &a
@@ -108,8 +114,8 @@ fn the_gradients_match_the_layers() {
 }
 
 /// A trunk whose stem norm is not the identity.
-fn trunk(device: &Device) -> zm_model::resnet::ResNet18 {
-    let mut net = zm_model::resnet::ResNetConfig::new(NormKind::FrozenBatchNorm).init(device);
+fn trunk(device: &Device) -> ResNet18 {
+    let mut net = ResNetConfig::new(NormKind::FrozenBatchNorm).init(device);
     let Norm2d::Frozen(bn) = &mut net.bn1 else {
         unreachable!("frozen batch norms were asked for")
     };
@@ -125,16 +131,23 @@ fn trunk(device: &Device) -> zm_model::resnet::ResNet18 {
     net
 }
 
+/// The trunk's stem on `ops::stem::reference`.
+fn stem_reference(net: &ResNet18, x: Tensor<4>) -> Tensor<4> {
+    let Norm2d::Frozen(bn) = &net.bn1 else {
+        unreachable!("frozen batch norms were asked for")
+    };
+    ops::stem::reference(x, &bn.after(&net.conv1), &net.maxpool)
+}
+
 #[test]
-fn the_stem_matches_its_layers() {
+fn the_stem_matches_its_reference() {
     let device = Device::flex();
-    if !fast_conv::uses_project_kernels(&device) {
-        eprintln!("skipped: no AVX-512 here, so the stem runs layer by layer");
+    if skipped_without_avx512("the_stem_matches_its_reference", &device) {
         return;
     }
     let net = trunk(&device);
     let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
-    let (fused, layers) = (net.stem(x.clone()), net.stem_by_layers(x));
+    let (fused, layers) = (net.stem(x.clone()), stem_reference(&net, x));
     assert_eq!(fused.dims(), layers.dims());
     let err = worst(fused, layers);
     assert!(err < 1e-4, "{err}");
@@ -142,10 +155,9 @@ fn the_stem_matches_its_layers() {
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn the_stem_gradients_match_its_layers() {
+fn the_stem_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
-    if !fast_conv::uses_project_kernels(&device) {
-        eprintln!("skipped: no AVX-512 here, so the stem runs layer by layer");
+    if skipped_without_avx512("the_stem_gradients_match_its_reference", &device) {
         return;
     }
     let net = trunk(&device);
@@ -155,7 +167,7 @@ fn the_stem_gradients_match_its_layers() {
         let y = if fused {
             net.stem(x.clone())
         } else {
-            net.stem_by_layers(x.clone())
+            stem_reference(&net, x.clone())
         };
         let r = Tensor::<4>::ones(y.dims(), &device).cumsum(2) / 5.0;
         let grads = (y * r).sum().backward();

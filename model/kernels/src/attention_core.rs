@@ -41,7 +41,7 @@ pub trait AttentionCoreOps: burn::backend::Backend {
 
 /// Whether this CPU runs the op (its products are zm-sgemm's AVX-512 kernel).
 pub fn available() -> bool {
-    zm_sgemm::avx512_available()
+    crate::device::avx512_available()
 }
 
 /// The attention core on [`AttentionCoreOps`]; the caller checks [`available`], the device

@@ -4,7 +4,7 @@
 //! Why one op: the hidden activation is the transformer's largest (`rows × 3200`, 12.5 MB for
 //! a batch of 8 at ZeroMimic's size), and burn passes over it five times forward (the bias,
 //! the ReLU, drawing the mask, applying it) and as often backward. Here the forward is one
-//! pass that draws the mask as it goes (the same draws as [`crate::dropout`]), and the
+//! pass that draws the mask as it goes (the same draws as [`crate::dropout::scaled_keep_mask`]), and the
 //! backward another, which reads only the output: a value is kept and positive exactly where
 //! the output is positive, and there its gradient is the output gradient times `1 / keep`.
 
@@ -31,7 +31,7 @@ pub trait BiasReluDropoutOps: burn::backend::Backend {
 }
 
 /// [`BiasReluDropoutOps`] on `[rows, n]` f32 tensors; the caller checks the device and that
-/// dropout is active ([`crate::dropout`]'s rules).
+/// dropout is active (training on flex).
 pub fn bias_relu_dropout(h: Tensor<2>, bias: Tensor<1>, keep: f64, seed: u64) -> Tensor<2> {
     Tensor::from_dispatch(
         <burn::backend::Dispatch as BiasReluDropoutOps>::zm_bias_relu_dropout(

@@ -1,12 +1,12 @@
-//! The linear layer's own products (`zm_model::row_linear`) against burn's `Linear`: the same
-//! output and, with the `autodiff` feature, the same gradients of the input, the weight and
-//! the bias, on one thread's size and on a product split across threads.
+//! `ops::linear` (the kernel `zm_kernels::linear`) against burn's `Linear`: the same output
+//! and, with the `autodiff` feature, the same gradients of the input, the weight and the bias,
+//! on one thread's size and on a product split across threads.
 
-use crate::support::{max_diff, ramp};
+use super::{max_diff, ramp};
 use burn::module::Param;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
-use zm_model::row_linear;
+use zm_model::ops;
 
 fn tensor<const N: usize>(shape: [usize; N], salt: usize, device: &Device) -> Tensor<N> {
     ramp(shape, salt, (11.0, 1.0), device)
@@ -23,7 +23,7 @@ fn layer(d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn row_linear_matches_burns_linear_with_gradients() {
+fn linear_matches_its_reference_with_gradients() {
     let device = Device::flex().autodiff();
     // (batch, rows, d_in, d_out): one thread's product, then one split across threads.
     for (b, l, d_in, d_out) in [(2, 37, 24, 40), (4, 50, 96, 80)] {
@@ -31,8 +31,8 @@ fn row_linear_matches_burns_linear_with_gradients() {
             let layer = layer(d_in, d_out, bias, &device);
             let x = tensor::<3>([b, l, d_in], 3, &device).require_grad();
             let weights = tensor::<3>([b, l, d_out], 4, &device);
-            let got = row_linear::forward(&layer, x.clone());
-            let want = layer.forward(x.clone());
+            let got = ops::linear::forward(&layer, x.clone());
+            let want = ops::linear::reference(&layer, x.clone());
             let case = format!("{b}×{l}×{d_in}→{d_out}, bias {bias}");
             assert!(
                 max_diff(got.clone(), want.clone()) < 1e-4,
@@ -56,10 +56,10 @@ fn row_linear_matches_burns_linear_with_gradients() {
 
 /// Off the autodiff device it is burn's layer itself.
 #[test]
-fn row_linear_is_burns_layer_in_inference() {
+fn linear_is_its_reference_in_inference() {
     let device = Device::flex();
     let layer = layer(24, 40, true, &device);
     let x = tensor::<3>([2, 37, 24], 3, &device);
-    let got = row_linear::forward(&layer, x.clone());
-    assert_eq!(max_diff(got, layer.forward(x)), 0.0);
+    let got = ops::linear::forward(&layer, x.clone());
+    assert_eq!(max_diff(got, ops::linear::reference(&layer, x)), 0.0);
 }

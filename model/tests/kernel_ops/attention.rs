@@ -1,11 +1,11 @@
-//! The fused attention core (`zm_model::act::attention_core`) against burn's step-by-step
-//! heads (scores, padding mask, softmax, dropout with the same factors, product with v):
-//! the same output and, with the `autodiff` feature, the same gradients of q, k and v.
+//! The fused attention core (`zm_kernels::attention_core`) against `ops::attention::reference`
+//! (scores, padding mask, softmax, dropout with the same factors, product with v): the same
+//! output and, with the `autodiff` feature, the same gradients of q, k and v.
 
-use crate::support::{max_diff, ramp};
-use burn::tensor::activation::softmax;
+use super::{max_diff, ramp};
 use burn::tensor::{Bool, Device, Tensor, TensorData};
-use zm_model::act::attention_core::{attention_core, available, keep_factors};
+use zm_model::kernels::attention_core::{attention_core, available, keep_factors};
+use zm_model::ops;
 
 const B: usize = 2;
 const LQ: usize = 5;
@@ -24,29 +24,19 @@ fn padding(device: &Device) -> Tensor<2, Bool> {
     Tensor::from_data(TensorData::new(pad, [B, LK]), device)
 }
 
+/// The reference with the kernel's dropout factors.
 fn by_layers(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, keep: f64, device: &Device) -> Tensor<3> {
-    let hd = D / H;
-    let heads = |x: Tensor<3>, l: usize| x.reshape([B, l, H, hd]).swap_dims(1, 2);
-    let (q, k, v) = (heads(q, LQ), heads(k, LK), heads(v, LK));
-    let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / (hd as f64).sqrt());
-    let mask = padding(device)
-        .reshape([B, 1, 1, LK])
-        .expand([B, H, LQ, LK]);
-    let weights = softmax(scores.mask_fill(mask, f32::NEG_INFINITY), 3);
     let factors: Vec<f32> = (0..B * H)
         .flat_map(|t| keep_factors(LQ * LK, keep, SEED, t))
         .collect();
     let factors = Tensor::<4>::from_data(TensorData::new(factors, [B, H, LQ, LK]), device);
-    (weights * factors)
-        .matmul(v)
-        .swap_dims(1, 2)
-        .reshape([B, LQ, D])
+    ops::attention::reference((q, k, v), Some(padding(device)), H, |w| w * factors)
 }
 
 #[test]
-fn fused_attention_matches_burns_heads() {
+fn fused_attention_matches_its_reference() {
     if !available() {
-        eprintln!("skipped: the fused attention needs AVX-512");
+        eprintln!("skipped: fused_attention_matches_its_reference: the kernel needs AVX-512");
         return;
     }
     let device = Device::flex();
@@ -63,9 +53,11 @@ fn fused_attention_matches_burns_heads() {
 
 #[cfg(feature = "autodiff")]
 #[test]
-fn fused_attention_gradients_match_burns() {
+fn fused_attention_gradients_match_its_reference() {
     if !available() {
-        eprintln!("skipped: the fused attention needs AVX-512");
+        eprintln!(
+            "skipped: fused_attention_gradients_match_its_reference: the kernel needs AVX-512"
+        );
         return;
     }
     let device = Device::flex().autodiff();

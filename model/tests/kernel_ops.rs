@@ -1,0 +1,47 @@
+//! Every CPU kernel behind `zm_model::ops` against its op's reference
+//! (`zm_model::ops::*::reference`, burn's standard ops): the same output and, with the
+//! `autodiff` feature, the same gradients. Ops that draw a dropout mask are checked through
+//! their kernel with a fixed seed against the reference with the same mask; the others through
+//! their dispatch point (`ops::*::forward`). A test that cannot run on this CPU prints
+//! `skipped: <test>: <reason>`.
+
+mod attention;
+mod basic_block;
+mod conv;
+mod dropout;
+mod feed_forward;
+mod linear;
+mod residual_norm;
+
+use burn::tensor::Device;
+use zm_model::ops;
+
+/// `true`, after printing why, when the AVX-512 kernels do not run on `device` (then the op
+/// is its reference, and there is nothing to compare).
+pub fn skipped_without_avx512(test: &str, device: &Device) -> bool {
+    if ops::avx512_on_flex(device) {
+        return false;
+    }
+    eprintln!("skipped: {test}: no AVX-512 kernels on this CPU and device");
+    true
+}
+
+/// Fixed values (not the device's generator, which other tests draw from concurrently):
+/// element `i` is `((37·i + 11·salt) mod 23) / divisor − offset`.
+pub fn ramp<const N: usize>(
+    shape: [usize; N],
+    salt: usize,
+    (divisor, offset): (f32, f32),
+    device: &Device,
+) -> burn::tensor::Tensor<N> {
+    let len: usize = shape.iter().product();
+    let values: Vec<f32> = (0..len)
+        .map(|i| ((i * 37 + salt * 11) % 23) as f32 / divisor - offset)
+        .collect();
+    burn::tensor::Tensor::from_data(burn::tensor::TensorData::new(values, shape), device)
+}
+
+/// The largest absolute difference between two tensors of one shape.
+pub fn max_diff<const N: usize>(a: burn::tensor::Tensor<N>, b: burn::tensor::Tensor<N>) -> f32 {
+    (a - b).abs().max().into_scalar::<f32>()
+}
