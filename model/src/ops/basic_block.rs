@@ -48,17 +48,16 @@ fn by_layers(
     relu(y + skip)
 }
 
+/// The kernel's arguments: the folded `conv1`, `conv2` and skip, and the stride.
+#[cfg(feature = "kernels")]
+type KernelArgs = (Folded, Folded, Option<Folded>, usize);
+
+#[cfg(feature = "kernels")]
+use zm_kernels::basic_block::Folded;
+
 /// The folded convolutions and the stride, when the block runs as one op.
 #[cfg(feature = "kernels")]
-fn kernel_args(
-    x: &Tensor<4>,
-    (conv1, conv2, down): BlockConvs,
-) -> Option<(
-    zm_kernels::basic_block::Folded,
-    zm_kernels::basic_block::Folded,
-    Option<zm_kernels::basic_block::Folded>,
-    usize,
-)> {
+fn kernel_args(x: &Tensor<4>, (conv1, conv2, down): BlockConvs) -> Option<KernelArgs> {
     if !super::avx512_on_flex(&x.device()) {
         return None;
     }

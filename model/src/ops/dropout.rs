@@ -26,18 +26,17 @@ pub fn forward<const D: usize>(layer: &Dropout, x: Tensor<D>) -> Tensor<D> {
 /// `(keep probability, mask seed)` when `layer` drops anything on `device` with the project's
 /// mask (training on flex), else `None`. Only then is a seed drawn from the device's generator
 /// (so a fused op's fallback, whose dropout draws its own, draws nothing extra).
+#[cfg(feature = "kernels")]
 pub fn mask(layer: &Dropout, device: &Device) -> Option<(f64, u64)> {
-    #[cfg(feature = "kernels")]
-    {
-        let drops = layer.training.is_enabled()
-            && device.is_autodiff()
-            && layer.prob > 0.0
-            && super::on_flex(device);
-        drops.then(|| (1.0 - layer.prob, zm_kernels::dropout::mask_seed(device)))
-    }
-    #[cfg(not(feature = "kernels"))]
-    {
-        let _ = (layer, device);
-        None
-    }
+    let drops = layer.training.is_enabled()
+        && device.is_autodiff()
+        && layer.prob > 0.0
+        && super::on_flex(device);
+    drops.then(|| (1.0 - layer.prob, zm_kernels::dropout::mask_seed(device)))
+}
+
+/// Without the `kernels` feature no site draws the project's mask.
+#[cfg(not(feature = "kernels"))]
+pub fn mask(_layer: &Dropout, _device: &Device) -> Option<(f64, u64)> {
+    None
 }

@@ -29,15 +29,16 @@ pub mod stem;
 use burn::tensor::Device;
 
 /// Whether `device` is flex (autodiff over flex too, with the `autodiff` feature): where the
-/// kernels run. Always false without the `kernels` feature.
+/// kernels run.
+#[cfg(feature = "kernels")]
 pub fn on_flex(device: &Device) -> bool {
-    #[cfg(feature = "kernels")]
-    return zm_kernels::device::is_flex(device);
-    #[cfg(not(feature = "kernels"))]
-    {
-        let _ = device;
-        false
-    }
+    zm_kernels::device::is_flex(device)
+}
+
+/// Without the `kernels` feature no kernel runs anywhere.
+#[cfg(not(feature = "kernels"))]
+pub fn on_flex(_device: &Device) -> bool {
+    false
 }
 
 /// Whether `device` trains on flex (autodiff over flex): where the training kernels run.
@@ -46,13 +47,14 @@ pub fn trains_on_flex(device: &Device) -> bool {
 }
 
 /// Whether the AVX-512 kernels (the attention core and ResNet's convolutions) run on `device`:
-/// flex, on a CPU with AVX-512. Always false without the `kernels` feature.
+/// flex, on a CPU with AVX-512.
+#[cfg(feature = "kernels")]
 pub fn avx512_on_flex(device: &Device) -> bool {
-    #[cfg(feature = "kernels")]
-    return zm_kernels::device::avx512_available() && on_flex(device);
-    #[cfg(not(feature = "kernels"))]
-    {
-        let _ = device;
-        false
-    }
+    zm_kernels::device::avx512_available() && on_flex(device)
+}
+
+/// Without the `kernels` feature no kernel runs anywhere.
+#[cfg(not(feature = "kernels"))]
+pub fn avx512_on_flex(_device: &Device) -> bool {
+    false
 }
