@@ -4,12 +4,15 @@
 //! (zm-kernels) at one seam, [`ops`].
 
 pub mod act;
+pub mod arch;
 pub mod checkpoint;
 pub mod diffusion;
 pub mod lerobot;
 pub mod ops;
 pub mod parity;
 pub mod resnet;
+
+pub use arch::Arch;
 
 /// The CPU kernels under [`ops`] (the `kernels` feature).
 #[cfg(feature = "kernels")]
