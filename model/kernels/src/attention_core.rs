@@ -159,7 +159,7 @@ pub fn keep_factors(len: usize, keep: f64, seed: u64, t: usize) -> Vec<f32> {
     let scale = (1.0 / keep) as f32;
     let mut kept = KeepDraws::new(keep, seed, t);
     (0..len)
-        .map(|_| if kept.next() { scale } else { 0.0 })
+        .map(|_| if kept.next_kept() { scale } else { 0.0 })
         .collect()
 }
 

@@ -60,7 +60,7 @@ fn activate(h: &[f32], bias: &[f32], keep: f64, seed: u64) -> Vec<f32> {
             let mut kept = KeepDraws::new(keep, seed, chunk);
             let mut column = start % n;
             for (o, &h) in out.iter_mut().zip(&h[start..]) {
-                if kept.next() {
+                if kept.next_kept() {
                     *o = (h + bias[column]).max(0.0) * scale;
                 }
                 column += 1;

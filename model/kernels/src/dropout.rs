@@ -47,7 +47,7 @@ pub fn scaled_keep_mask(len: usize, keep: f64, seed: u64) -> Vec<f32> {
         .for_each(|(chunk, values)| {
             let mut kept = KeepDraws::new(keep, seed, chunk);
             for v in values {
-                *v = if kept.next() { scale } else { 0.0 };
+                *v = if kept.next_kept() { scale } else { 0.0 };
             }
         });
     mask
@@ -72,7 +72,7 @@ impl KeepDraws {
 
     /// Whether the next value is kept.
     #[inline]
-    pub fn next(&mut self) -> bool {
+    pub fn next_kept(&mut self) -> bool {
         u64::from(self.rng.next_u32()) < self.threshold
     }
 }

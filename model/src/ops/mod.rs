@@ -8,14 +8,14 @@
 //! The kernels sit behind the default `kernels` feature; without it (a GPU-only build) every
 //! `forward` is its reference.
 //!
-//! - [`linear`]: `x·W + b`, and the plain product DP's temporal convolutions run on.
-//! - [`dropout`]: `x ⊙ mask / keep`.
-//! - [`attention`]: per head `dropout(softmax(q·kᵀ/√d_head + mask)) · v`.
-//! - [`residual_norm`]: post-norm's `norm(x + dropout(branch))`.
-//! - [`feed_forward`]: `linear2(dropout(relu(linear1(x))))`.
-//! - [`conv`]: `conv2d(x)`, and `conv2d(x)·scale + shift` (a frozen batch norm after it).
-//! - [`basic_block`]: ResNet's `relu(conv2(relu(conv1(x))) + skip(x))`.
-//! - [`stem`]: ResNet's `max_pool(relu(conv(x)))`.
+//! - [`linear`], `x·W + b`, and the plain product DP's temporal convolutions run on.
+//! - [`dropout`], `x ⊙ mask / keep`.
+//! - [`attention`], per head `dropout(softmax(q·kᵀ/√d_head + mask)) · v`.
+//! - [`residual_norm`], post-norm's `norm(x + dropout(branch))`.
+//! - [`feed_forward`], `linear2(dropout(relu(linear1(x))))`.
+//! - [`conv`], `conv2d(x)`, and `conv2d(x)·scale + shift` (a frozen batch norm after it).
+//! - [`basic_block`], ResNet's `relu(conv2(relu(conv1(x))) + skip(x))`.
+//! - [`stem`], ResNet's `max_pool(relu(conv(x)))`.
 
 pub mod attention;
 pub mod basic_block;

@@ -17,9 +17,9 @@ use crate::config::TrainConfig;
 use crate::data::{self, BatchShape, FrameStore};
 use crate::default_data::{self, DefaultData};
 use crate::device;
-use zm_core::atomic::write_bytes;
 use crate::policy::policy_config;
 use crate::summary::RunSummary;
+use zm_core::atomic::write_bytes;
 
 /// Trains per `config` and `opts`; returns the summary (also printed by the binary).
 pub fn run(config: TrainConfig, opts: &RunOptions) -> Result<RunSummary, TrainError> {

@@ -9,10 +9,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use zm_core::atomic::write_atomically;
 use super::fields_json;
-use zm_core::camera::Intrinsics;
 use crate::error::{ReadError, read_file};
+use zm_core::atomic::write_atomically;
+use zm_core::camera::Intrinsics;
 use zm_core::pose::Pose;
 
 mod summary;
