@@ -77,7 +77,6 @@ fn quick_ablation_writes_the_table_and_a_rerun_reuses_it() {
     // Other data settings in the same folder are refused, not mixed with the cached policies.
     let output = Command::new(exe)
         .args([
-            "ablate",
             "--quick",
             "--skills",
             "slide_opening",
