@@ -12,6 +12,8 @@
 //! Everything that needs [`zm_sgemm`] answers `None` (or falls back to the `gemm` crate) on CPUs
 //! without AVX-512.
 
+#![deny(clippy::undocumented_unsafe_blocks, clippy::missing_safety_doc)]
+
 pub mod backward;
 mod buffers;
 pub mod conv;

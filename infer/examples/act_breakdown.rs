@@ -10,7 +10,7 @@ use zm_infer::fast::ActNetwork;
 use zm_infer::fast::conv::{Nhwc, recycle};
 use zm_infer::fast::trunk::FastResNet;
 use zm_model::act::{Act, ActConfig, ActObservation};
-use zm_model::parity::unit_values;
+use zm_model::fill::unit_values;
 
 fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
     f();

@@ -14,7 +14,7 @@ use zm_core::pose::Pose;
 use zm_model::act::{Act, ActConfig};
 use zm_model::checkpoint::Normalization;
 use zm_model::diffusion::{DiffusionConfig, DiffusionPolicy};
-use zm_model::parity::{signed_values, unit_values};
+use zm_model::fill::{signed_values, unit_values};
 
 use crate::checkpoint::{Arch, CheckpointFormat, project_camera_keys};
 use crate::error::InferError;

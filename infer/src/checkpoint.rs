@@ -10,7 +10,7 @@ use std::path::Path;
 
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use zm_model::checkpoint::{self, CheckpointMeta, PolicyConfig};
+use zm_model::checkpoint::{self, CheckpointMeta, NetworkConfig};
 use zm_model::lerobot;
 
 use crate::error::InferError;
@@ -145,13 +145,13 @@ fn load_project(
 ) -> Result<LoadedNetwork, InferError> {
     let loaded = checkpoint::load(dir, device)?;
     let meta = loaded.meta;
-    let n_cameras = match &meta.policy {
-        PolicyConfig::Act(c) => c.n_cameras,
-        PolicyConfig::Diffusion(c) => c.num_cameras,
+    let n_cameras = match &meta.network {
+        NetworkConfig::Act(c) => c.n_cameras,
+        NetworkConfig::Diffusion(c) => c.num_cameras,
     };
-    let network = match loaded.policy {
-        checkpoint::Policy::Act(m) => Network::act(*m),
-        checkpoint::Policy::Diffusion(m) => Network::Diffusion(m),
+    let network = match loaded.network {
+        checkpoint::Network::Act(m) => Network::act(*m),
+        checkpoint::Network::Diffusion(m) => Network::Diffusion(m),
     };
     Ok(LoadedNetwork {
         network,

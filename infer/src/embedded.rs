@@ -5,13 +5,8 @@
 //! The `zm-infer-embedded` binary (feature `embedded`) bakes the project checkpoint named by the
 //! `ZM_EMBED_CHECKPOINT` environment variable at build time (see `build.rs`).
 
-use std::path::PathBuf;
-
 use burn::tensor::Device;
-use burn_store::{BurnpackStore, ModuleSnapshot};
-use zm_model::act::Act;
-use zm_model::checkpoint::{CheckpointError, CheckpointMeta, FORMAT_VERSION, PolicyConfig};
-use zm_model::diffusion::DiffusionPolicy;
+use zm_model::checkpoint::{self, Network as ModelNetwork};
 
 use crate::checkpoint::{CheckpointFormat, project_camera_keys};
 use crate::error::InferError;
@@ -19,11 +14,8 @@ use crate::network::Network;
 use crate::policy::{LoadOptions, Policy, PolicyInfo};
 use crate::preprocess::ImageNormalization;
 
-/// What error messages call the baked files.
-const EMBEDDED: &str = "<embedded model.bpk>";
-
 /// Alignment the weight bytes must have: the tensors are zero-copy views of them.
-pub const WEIGHTS_ALIGN: usize = 16;
+pub use zm_model::checkpoint::WEIGHTS_ALIGN;
 
 /// Build the policy of a project checkpoint held in memory. `weights` must start on a
 /// [`WEIGHTS_ALIGN`]-byte boundary (heap buffers do; `include_bytes!` needs an aligned wrapper,
@@ -33,20 +25,12 @@ pub fn policy_from_static(
     weights: &'static [u8],
     options: &LoadOptions,
 ) -> Result<Policy, InferError> {
-    let meta: CheckpointMeta =
-        serde_json::from_str(config_json).map_err(|source| CheckpointError::Json {
-            path: PathBuf::from("<embedded config.json>"),
-            source,
-        })?;
-    if meta.format_version != FORMAT_VERSION {
-        return Err(CheckpointError::Version {
-            found: meta.format_version,
-        }
-        .into());
-    }
-    meta.validate()?;
+    let meta = checkpoint::parse_meta(config_json, "<embedded config.json>")?;
     let device = Device::flex();
-    let network = network_from_static(&meta.policy, weights, &device)?;
+    let network = match checkpoint::from_static(&meta, weights, "<embedded model.bpk>", &device)? {
+        ModelNetwork::Act(model) => Network::act(*model),
+        ModelNetwork::Diffusion(model) => Network::Diffusion(model),
+    };
     let n_cameras = network.n_cameras();
     let arch = network.arch();
     if let Some(expected) = options.expect_arch.filter(|a| *a != arch) {
@@ -66,56 +50,4 @@ pub fn policy_from_static(
         chunk_len: network.executed_steps().1,
     };
     Policy::from_network(network, device, info, options)
-}
-
-/// The network of `config` with the burnpack `weights`, all or nothing.
-pub fn network_from_static(
-    config: &PolicyConfig,
-    weights: &'static [u8],
-    device: &Device,
-) -> Result<Network, InferError> {
-    let model_err = |e: String| InferError::Checkpoint(CheckpointError::Model(e));
-    Ok(match config {
-        PolicyConfig::Act(c) => {
-            let mut model = Act::new(c, device).map_err(|e| model_err(e.to_string()))?;
-            apply_static(&mut model, weights)?;
-            Network::act(model)
-        }
-        PolicyConfig::Diffusion(c) => {
-            let mut model =
-                DiffusionPolicy::new(c.clone(), device).map_err(|e| model_err(e.to_string()))?;
-            apply_static(&mut model, weights)?;
-            Network::Diffusion(Box::new(model))
-        }
-    })
-}
-
-/// Load every tensor of `weights` into `module`; a missing, unused or misshapen tensor (or a
-/// truncated buffer) is an error.
-fn apply_static<M: ModuleSnapshot>(
-    module: &mut M,
-    weights: &'static [u8],
-) -> Result<(), InferError> {
-    let weights_err = |message: String| {
-        InferError::Checkpoint(CheckpointError::Weights {
-            path: PathBuf::from(EMBEDDED),
-            message,
-        })
-    };
-    if !(weights.as_ptr() as usize).is_multiple_of(WEIGHTS_ALIGN) {
-        return Err(weights_err(format!(
-            "the weight bytes must be {WEIGHTS_ALIGN}-byte aligned (they are viewed as f32 in place)"
-        )));
-    }
-    let mut store = BurnpackStore::from_static(weights);
-    let result = module
-        .load_from(&mut store)
-        .map_err(|e| weights_err(e.to_string()))?;
-    if !result.unused.is_empty() {
-        return Err(weights_err(format!(
-            "tensors the model does not use: {:?}",
-            result.unused
-        )));
-    }
-    Ok(())
 }

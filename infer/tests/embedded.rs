@@ -10,7 +10,7 @@ use zm_infer::embedded::policy_from_static;
 use zm_infer::{InferError, LoadOptions, Policy};
 use zm_model::act::{Act, ActConfig};
 use zm_model::checkpoint::{
-    CheckpointMeta, FORMAT_VERSION, ImageSize, Normalization, PolicyConfig, save_act,
+    CheckpointMeta, FORMAT_VERSION, ImageSize, NetworkConfig, Normalization, save_act,
 };
 
 fn frame(k: u32) -> RgbImage {
@@ -27,7 +27,7 @@ fn static_bytes_match_the_directory() {
     let model = Act::new(&config, &Device::flex()).unwrap();
     let meta = CheckpointMeta {
         format_version: FORMAT_VERSION,
-        policy: PolicyConfig::Act(config),
+        network: NetworkConfig::Act(config),
         action_representation: ActionRepr::RelTRelO,
         normalization: Normalization::default(),
         image_size: ImageSize {
@@ -68,7 +68,7 @@ fn static_bytes_match_the_directory() {
         ..ActConfig::small()
     };
     let mut wrong = meta.clone();
-    wrong.policy = PolicyConfig::Act(other);
+    wrong.network = NetworkConfig::Act(other);
     let text = serde_json::to_string(&wrong).unwrap();
     assert!(policy_from_static(&text, weights, &LoadOptions::default()).is_err());
 }

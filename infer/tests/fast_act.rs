@@ -9,7 +9,7 @@ use zm_infer::checkpoint::load_network;
 use zm_infer::fast::conv::Nhwc;
 use zm_infer::fast::trunk::FastResNet;
 use zm_model::act::ActObservation;
-use zm_model::parity::{max_abs_diff, unit_values};
+use zm_model::fill::{max_abs_diff, unit_values};
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().unwrap()

@@ -9,7 +9,7 @@ use burn::tensor::Device;
 use zm_core::action::ActionRepr;
 use zm_model::act::{Act, ActConfig};
 use zm_model::checkpoint::{
-    CheckpointMeta, FORMAT_VERSION, FeatureStats, ImageSize, Normalization, PolicyConfig, save_act,
+    CheckpointMeta, FORMAT_VERSION, FeatureStats, ImageSize, NetworkConfig, Normalization, save_act,
 };
 
 /// The example's wrist qpos (`expected_qpos.json`: xyz + extrinsic xyz Euler).
@@ -36,7 +36,7 @@ fn checkpoint(dir: &Path) {
     let chunk = config.chunk_size;
     let meta = CheckpointMeta {
         format_version: FORMAT_VERSION,
-        policy: PolicyConfig::Act(config),
+        network: NetworkConfig::Act(config),
         action_representation: ActionRepr::RelTRelO,
         normalization: Normalization {
             state: Some(FeatureStats::MeanStd {

@@ -14,8 +14,8 @@ use zm_core::pose::Pose;
 use zm_infer::{Arch, CheckpointFormat, InferError, LoadOptions, Policy, ResizeRule};
 use zm_model::act::{Act, ActConfig, ActObservation};
 use zm_model::checkpoint::{
-    CheckpointMeta, FORMAT_VERSION, FeatureStats, ImageSize, Normalization, PolicyConfig, save_act,
-    save_diffusion,
+    CheckpointMeta, FORMAT_VERSION, FeatureStats, ImageSize, NetworkConfig, Normalization,
+    save_act, save_diffusion,
 };
 use zm_model::diffusion::{DiffusionConfig, DiffusionPolicy};
 use zm_model::resnet::imagenet_normalize;
@@ -55,10 +55,10 @@ fn act_stats(chunk: usize) -> Normalization {
     }
 }
 
-fn meta(policy: PolicyConfig, repr: ActionRepr, normalization: Normalization) -> CheckpointMeta {
+fn meta(network: NetworkConfig, repr: ActionRepr, normalization: Normalization) -> CheckpointMeta {
     CheckpointMeta {
         format_version: FORMAT_VERSION,
-        policy,
+        network,
         action_representation: repr,
         normalization,
         image_size: ImageSize {
@@ -72,7 +72,7 @@ fn meta(policy: PolicyConfig, repr: ActionRepr, normalization: Normalization) ->
 fn small_act(dir: &Path, repr: ActionRepr) -> Act {
     let config = ActConfig::small();
     let model = Act::new(&config, &Device::flex()).expect("ACT");
-    let m = meta(PolicyConfig::Act(config), repr, act_stats(10));
+    let m = meta(NetworkConfig::Act(config), repr, act_stats(10));
     save_act(dir, &m, &model).expect("save");
     model
 }
@@ -214,7 +214,11 @@ fn diffusion_predict_keeps_the_executed_steps() {
             max: vec![0.1, 0.1, 0.1, 0.5, 0.5, 0.5],
         }),
     };
-    let m = meta(PolicyConfig::Diffusion(config), ActionRepr::RelTRelO, stats);
+    let m = meta(
+        NetworkConfig::Diffusion(config),
+        ActionRepr::RelTRelO,
+        stats,
+    );
     save_diffusion(&dir, &m, &model).unwrap();
     let policy = Policy::load(&dir).unwrap();
     assert_eq!(policy.info().arch, Arch::Diffusion);
@@ -346,7 +350,7 @@ fn a_non_finite_chunk_is_an_error() {
         &device,
     )));
     let m = meta(
-        PolicyConfig::Act(config),
+        NetworkConfig::Act(config),
         ActionRepr::RelTRelO,
         act_stats(10),
     );
@@ -411,7 +415,7 @@ fn lerobot_checkpoint_with_its_normalizer_file() {
     };
     let project = tmp.path().join("project");
     let mut m = meta(
-        PolicyConfig::Act(model.config().clone()),
+        NetworkConfig::Act(model.config().clone()),
         ActionRepr::default(),
         Normalization {
             state: stats.state.clone(),

@@ -12,11 +12,11 @@ use zm_core::action::ActionRepr;
 use zm_infer::Network;
 use zm_infer::checkpoint::load_network;
 use zm_model::checkpoint::{
-    CheckpointMeta, FORMAT_VERSION, ImageSize, Normalization, PolicyConfig, save_act,
+    CheckpointMeta, FORMAT_VERSION, ImageSize, NetworkConfig, Normalization, save_act,
     save_diffusion,
 };
+use zm_model::fill::max_abs_diff;
 use zm_model::lerobot::read_safetensors;
-use zm_model::parity::max_abs_diff;
 
 const TOLERANCE: f32 = 1e-4;
 
@@ -41,18 +41,18 @@ fn save_as_project(lerobot_dir: &Path, out: &Path) {
     let device = Device::flex();
     let loaded = load_network(lerobot_dir, &device).expect("import");
     let [height, width] = loaded.image_hw;
-    let meta = |policy| CheckpointMeta {
+    let meta = |network| CheckpointMeta {
         format_version: FORMAT_VERSION,
-        policy,
+        network,
         action_representation: ActionRepr::default(),
         normalization: Normalization::default(),
         image_size: ImageSize { height, width },
         metadata: Default::default(),
     };
     match &loaded.network {
-        Network::Act(m) => save_act(out, &meta(PolicyConfig::Act(m.config().clone())), m),
+        Network::Act(m) => save_act(out, &meta(NetworkConfig::Act(m.config().clone())), m),
         Network::Diffusion(m) => {
-            save_diffusion(out, &meta(PolicyConfig::Diffusion(m.config().clone())), m)
+            save_diffusion(out, &meta(NetworkConfig::Diffusion(m.config().clone())), m)
         }
     }
     .expect("save project checkpoint");

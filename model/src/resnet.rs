@@ -9,6 +9,9 @@
 //!
 //! Images go in already normalized; see [`imagenet_normalize`] for the ImageNet mean/std step.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
@@ -107,7 +110,7 @@ fn conv(
         .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
         .with_bias(false)
         .with_initializer(Initializer::KaimingNormal {
-            gain: std::f64::consts::SQRT_2,
+            gain: core::f64::consts::SQRT_2,
             fan_out_only: true,
         })
         .init(device)

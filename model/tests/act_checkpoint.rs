@@ -8,7 +8,7 @@ use burn::tensor::{Device, Distribution, Tensor};
 use zm_core::action::ActionRepr;
 use zm_model::act::{Act, ActConfig, ActObservation};
 use zm_model::checkpoint::{
-    self, CheckpointError, CheckpointMeta, FeatureStats, ImageSize, Normalization, PolicyConfig,
+    self, CheckpointError, CheckpointMeta, FeatureStats, ImageSize, NetworkConfig, Normalization,
 };
 use zm_model::diffusion::{DiffusionConfig, DiffusionPolicy};
 
@@ -16,7 +16,7 @@ fn meta(config: &ActConfig) -> CheckpointMeta {
     let chunk = config.chunk_size * config.action_dim;
     CheckpointMeta {
         format_version: checkpoint::FORMAT_VERSION,
-        policy: PolicyConfig::Act(config.clone()),
+        network: NetworkConfig::Act(config.clone()),
         action_representation: ActionRepr::RelTRelO,
         normalization: Normalization {
             state: Some(FeatureStats::MeanStd {
@@ -231,7 +231,7 @@ fn diffusion_round_trip_keeps_every_weight() {
     let model = DiffusionPolicy::new(config.clone(), &device).unwrap();
     let meta = CheckpointMeta {
         format_version: checkpoint::FORMAT_VERSION,
-        policy: PolicyConfig::Diffusion(config),
+        network: NetworkConfig::Diffusion(config),
         action_representation: ActionRepr::RelTRelO,
         normalization: Normalization::default(),
         image_size: ImageSize {

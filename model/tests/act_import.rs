@@ -8,7 +8,7 @@ use burn::tensor::Device;
 use zm_model::act::position::sinusoid_1d;
 use zm_model::lerobot::act::load_act;
 use zm_model::lerobot::{LerobotImportError, RawTensor, read_safetensors};
-use zm_model::parity::{self, KeyEntry};
+use zm_test_support::parity::{self, KeyEntry};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/act_small")

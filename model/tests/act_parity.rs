@@ -15,8 +15,9 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 use zm_model::act::position::sinusoid_1d;
 use zm_model::act::{ActConfig, ActObservation, act_loss};
+use zm_model::fill::max_abs_diff;
 use zm_model::lerobot::act::load_act;
-use zm_model::parity::{self, Checksum, Expected, KeyEntry, max_abs_diff};
+use zm_test_support::parity::{self, Checksum, Expected, KeyEntry};
 
 const TOLERANCE: f32 = 1e-4;
 
@@ -53,7 +54,7 @@ fn observation(
 ) -> ActObservation {
     let image = |key: &str| {
         tensor(
-            parity::unit_values(key, b * 3 * h * w),
+            zm_model::fill::unit_values(key, b * 3 * h * w),
             [b, 3, h, w],
             device,
         )
@@ -66,7 +67,7 @@ fn observation(
         1,
     );
     let state = tensor(
-        parity::signed_values("input.observation.state", b * config.state_dim),
+        zm_model::fill::signed_values("input.observation.state", b * config.state_dim),
         [b, config.state_dim],
         device,
     );
@@ -148,7 +149,7 @@ fn run_parity(name: &str) {
 
     let chunk = config.chunk_size;
     let actions = tensor(
-        parity::signed_values("input.action", b * chunk * 6),
+        zm_model::fill::signed_values("input.action", b * chunk * 6),
         [b, chunk, 6],
         &device,
     );
@@ -158,7 +159,7 @@ fn run_parity(name: &str) {
         .collect();
     let is_pad = Tensor::<2, Bool>::from_bool(TensorData::new(pad, [b, chunk]), &device);
     let eps = tensor(
-        parity::noise_values("input.latent_noise", b * config.latent_dim),
+        zm_model::fill::noise_values("input.latent_noise", b * config.latent_dim),
         [b, config.latent_dim],
         &device,
     );

@@ -8,9 +8,10 @@ use std::path::Path;
 use burn::prelude::*;
 use zm_model::diffusion::rgb_encoder::resnet18_feature_hw;
 use zm_model::diffusion::spatial_softmax::pos_grid_values;
+use zm_model::fill::param_values;
 use zm_model::lerobot::diffusion::{diffusion_from_tensors, parse_diffusion_config};
 use zm_model::lerobot::{LerobotImportError, RawTensor};
-use zm_model::parity::{param_values, read_keys};
+use zm_test_support::parity::read_keys;
 
 fn small_checkpoint() -> (
     zm_model::diffusion::DiffusionConfig,

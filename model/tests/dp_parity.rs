@@ -1,7 +1,7 @@
 //! Parity with LeRobot 0.4.4's Diffusion Policy (see /work/notes/parity.md).
 //!
 //! The fixture dirs hold LeRobot's `config.json`, the state-dict key list and the peer's outputs
-//! for parameters and inputs filled by the shared formula (`zm_model::parity`). The test rebuilds
+//! for parameters and inputs filled by the shared formula (`zm_model::fill`). The test rebuilds
 //! the checkpoint from the formula, imports it with the real LeRobot importer, and compares.
 //!
 //! Regenerate the fixtures with
@@ -18,11 +18,9 @@ use burn::prelude::*;
 use zm_model::diffusion::DiffusionObservation;
 use zm_model::diffusion::rgb_encoder::resnet18_feature_hw;
 use zm_model::diffusion::spatial_softmax::pos_grid_values;
+use zm_model::fill::{max_abs_diff, noise_values, signed_values, unit_values};
 use zm_model::lerobot::diffusion::{load_diffusion, parse_diffusion_config};
-use zm_model::parity::{
-    Checksum, KeyEntry, max_abs_diff, noise_values, read_expected, signed_values, unit_values,
-    write_lerobot_checkpoint,
-};
+use zm_test_support::parity::{Checksum, KeyEntry, read_expected, write_lerobot_checkpoint};
 
 const TOLERANCE: f32 = 1e-4;
 

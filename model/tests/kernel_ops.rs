@@ -2,8 +2,9 @@
 //! (`zm_model::ops::*::reference`, burn's standard ops): the same output and, with the
 //! `autodiff` feature, the same gradients. Ops that draw a dropout mask are checked through
 //! their kernel with a fixed seed against the reference with the same mask; the others through
-//! their dispatch point (`ops::*::forward`). A test that cannot run on this CPU prints
-//! `skipped: <test>: <reason>`.
+//! their dispatch point (`ops::*::forward`). A test that cannot run on this CPU records a skip
+//! (`zm_test_support::skip`), which the run's closing summary lists; one that runs records the
+//! AVX-512 path as run.
 
 mod attention;
 mod basic_block;
@@ -20,9 +21,10 @@ use zm_model::ops;
 /// is its reference, and there is nothing to compare).
 pub fn skipped_without_avx512(test: &str, device: &Device) -> bool {
     if ops::avx512_on_flex(device) {
+        zm_test_support::ran_isa(test, "avx512");
         return false;
     }
-    eprintln!("skipped: {test}: no AVX-512 kernels on this CPU and device");
+    zm_test_support::skip(test, "no AVX-512 kernels on this CPU and device");
     true
 }
 

@@ -19,6 +19,8 @@
 //! Where AVX-512 is missing, [`PackedRhs::new`] returns `None` and the callers keep the
 //! `gemm` crate (whose kernels cover NEON and AVX2).
 
+#![deny(clippy::undocumented_unsafe_blocks, clippy::missing_safety_doc)]
+
 mod driver;
 mod operands;
 mod out;

@@ -161,6 +161,10 @@ pub(crate) unsafe fn tile_6x64(
 }
 
 /// Never called: [`PackedRhs::new`] returns `None` off x86-64.
+///
+/// # Safety
+///
+/// None needed: it only panics; it is `unsafe` to match the x86-64 kernel's signature.
 #[cfg(not(target_arch = "x86_64"))]
 pub(crate) unsafe fn tile_6x64(
     _: usize,

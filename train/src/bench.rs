@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use zm_model::act::ActConfig;
-use zm_model::checkpoint::PolicyConfig;
+use zm_model::checkpoint::NetworkConfig;
 use zm_model::diffusion::DiffusionConfig;
 
 use crate::config::{Arch, OptimConfig};
@@ -87,7 +87,7 @@ pub fn bench_step(
         Arch::Act => {
             let c = ActConfig::default();
             let h = c.chunk_size;
-            (PolicyConfig::Act(c), OptimConfig::act(), h)
+            (NetworkConfig::Act(c), OptimConfig::act(), h)
         }
         Arch::Diffusion => {
             let c = match preset {
@@ -95,7 +95,7 @@ pub fn bench_step(
                 BenchPreset::Zeromimic => DiffusionConfig::zeromimic(),
             };
             let h = c.horizon;
-            (PolicyConfig::Diffusion(c), OptimConfig::diffusion(), h)
+            (NetworkConfig::Diffusion(c), OptimConfig::diffusion(), h)
         }
     };
     let [h, w] = [256usize, 456usize];

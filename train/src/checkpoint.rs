@@ -17,7 +17,7 @@ use burn::optim::{ModuleOptimizer, OptimizerRecord};
 use burn::store::ModuleRecord;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use zm_model::checkpoint::{CheckpointMeta, Policy, PolicyConfig};
+use zm_model::checkpoint::{CheckpointMeta, Network, NetworkConfig};
 use zm_model::diffusion::{DiffusionPolicy, Ema};
 
 use crate::config::Arch;
@@ -128,7 +128,7 @@ pub struct Resumable<'a> {
 pub fn save(
     dir: &Path,
     meta: &CheckpointMeta,
-    policy: &Policy,
+    policy: &Network,
     resumable: Option<Resumable>,
 ) -> Result<(), CheckpointError> {
     write_dir_atomic(dir, |tmp| -> Result<(), CheckpointError> {
@@ -210,9 +210,9 @@ pub fn load(
     let opt_path = dir.join(TRAIN_DIR).join(OPTIMIZER_FILE);
     let optimizer =
         optimizer.load_record(OptimizerRecord::load(&opt_path).map_err(record_err(&opt_path))?);
-    let (net, ema) = match (checkpoint.policy, &meta.policy) {
-        (Policy::Act(act), _) => (Net::Act(*act), None),
-        (Policy::Diffusion(shadow), PolicyConfig::Diffusion(config)) => {
+    let (net, ema) = match (checkpoint.network, &meta.network) {
+        (Network::Act(act), _) => (Net::Act(*act), None),
+        (Network::Diffusion(shadow), NetworkConfig::Diffusion(config)) => {
             let raw_path = dir.join(TRAIN_DIR).join(RAW_MODEL_FILE);
             let record = ModuleRecord::load(&raw_path).map_err(record_err(&raw_path))?;
             let raw = DiffusionPolicy::new(config.clone(), device)
@@ -225,7 +225,7 @@ pub fn load(
             let ema = Ema::from_state(shadow.valid(), state.ema_step.unwrap_or(0), ema);
             (Net::Diffusion(raw), Some(ema))
         }
-        (Policy::Diffusion(_), _) => {
+        (Network::Diffusion(_), _) => {
             return Err(CheckpointError::State {
                 path: dir.to_path_buf(),
                 message: "policy and config disagree".into(),

@@ -5,7 +5,7 @@ use burn::module::Module;
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 use rand::Rng;
 use zm_model::act::{Act, ActObservation, act_loss};
-use zm_model::checkpoint::{Policy, PolicyConfig};
+use zm_model::checkpoint::{Network, NetworkConfig};
 use zm_model::diffusion::noise::standard_normal;
 use zm_model::diffusion::{DiffusionObservation, DiffusionPolicy, DiffusionTrainBatch};
 
@@ -22,23 +22,23 @@ pub enum Net {
 }
 
 /// The network configs as the run resolves them for an image size.
-pub fn policy_config(config: &TrainConfig, (w, h): (u32, u32)) -> PolicyConfig {
+pub fn policy_config(config: &TrainConfig, (w, h): (u32, u32)) -> NetworkConfig {
     match config.arch {
-        Arch::Act => PolicyConfig::Act(config.act.clone()),
+        Arch::Act => NetworkConfig::Act(config.act.clone()),
         Arch::Diffusion => {
             let mut c = config.diffusion.clone();
             c.image_shape = [3, h as usize, w as usize];
-            PolicyConfig::Diffusion(c)
+            NetworkConfig::Diffusion(c)
         }
     }
 }
 
 impl Net {
     /// A freshly initialized network on `device` (seed the device first for reproducibility).
-    pub fn new(config: &PolicyConfig, device: &Device) -> Result<Self, String> {
+    pub fn new(config: &NetworkConfig, device: &Device) -> Result<Self, String> {
         match config {
-            PolicyConfig::Act(c) => Act::new(c, device).map(Net::Act).map_err(|e| e.to_string()),
-            PolicyConfig::Diffusion(c) => DiffusionPolicy::new(c.clone(), device)
+            NetworkConfig::Act(c) => Act::new(c, device).map(Net::Act).map_err(|e| e.to_string()),
+            NetworkConfig::Diffusion(c) => DiffusionPolicy::new(c.clone(), device)
                 .map(Net::Diffusion)
                 .map_err(|e| format!("diffusion: {e}")),
         }
@@ -66,18 +66,18 @@ impl Net {
         }
     }
 
-    pub fn policy_config(&self) -> PolicyConfig {
+    pub fn policy_config(&self) -> NetworkConfig {
         match self {
-            Net::Act(m) => PolicyConfig::Act(m.config().clone()),
-            Net::Diffusion(m) => PolicyConfig::Diffusion(m.config().clone()),
+            Net::Act(m) => NetworkConfig::Act(m.config().clone()),
+            Net::Diffusion(m) => NetworkConfig::Diffusion(m.config().clone()),
         }
     }
 
     /// The network in the model crate's checkpoint form.
-    pub fn to_policy(&self) -> Policy {
+    pub fn to_network(&self) -> Network {
         match self {
-            Net::Act(m) => Policy::Act(Box::new(m.valid())),
-            Net::Diffusion(m) => Policy::Diffusion(Box::new(m.valid())),
+            Net::Act(m) => Network::Act(Box::new(m.valid())),
+            Net::Diffusion(m) => Network::Diffusion(Box::new(m.valid())),
         }
     }
 

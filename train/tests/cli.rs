@@ -174,7 +174,7 @@ fn diffusion_trains_and_resumes_with_its_ema() {
         &burn::tensor::Device::flex(),
     )
     .unwrap();
-    assert_eq!(ckpt.meta.policy.arch(), "diffusion");
+    assert_eq!(ckpt.meta.network.arch(), "diffusion");
     assert!(matches!(
         ckpt.meta.normalization.action,
         Some(zm_model::checkpoint::FeatureStats::MinMax { .. })

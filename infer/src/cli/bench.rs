@@ -7,7 +7,7 @@ use zm_infer::bench::{BenchSize, bench_network, random_network};
 use zm_infer::checkpoint::load_network;
 use zm_infer::{Arch, InferError, Network};
 use zm_model::checkpoint::{
-    CheckpointMeta, FORMAT_VERSION, ImageSize, PolicyConfig, save_act, save_diffusion,
+    CheckpointMeta, FORMAT_VERSION, ImageSize, NetworkConfig, save_act, save_diffusion,
 };
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -126,18 +126,18 @@ fn save_random(
     [height, width]: [usize; 2],
     dir: &Path,
 ) -> Result<(), InferError> {
-    let meta = |policy| CheckpointMeta {
+    let meta = |network| CheckpointMeta {
         format_version: FORMAT_VERSION,
-        policy,
+        network,
         action_representation: Default::default(),
         normalization: Default::default(),
         image_size: ImageSize { height, width },
         metadata: Default::default(),
     };
     match network {
-        Network::Act(m) => save_act(dir, &meta(PolicyConfig::Act(m.config().clone())), m),
+        Network::Act(m) => save_act(dir, &meta(NetworkConfig::Act(m.config().clone())), m),
         Network::Diffusion(m) => {
-            save_diffusion(dir, &meta(PolicyConfig::Diffusion(m.config().clone())), m)
+            save_diffusion(dir, &meta(NetworkConfig::Diffusion(m.config().clone())), m)
         }
     }?;
     eprintln!("saved the random network to {}", dir.display());

@@ -1,5 +1,5 @@
 //! Shared test helpers: LeRobot checkpoints rebuilt from the committed parity fixtures
-//! (`model/tests/fixtures/*`, the fill formula of `zm_model::parity`), and their formula inputs.
+//! (`model/tests/fixtures/*`, the fill formula of `zm_model::fill`), and their formula inputs.
 
 #![allow(dead_code)]
 
@@ -9,10 +9,9 @@ use zm_infer::batch_io::write_outputs;
 use zm_model::act::position::sinusoid_1d;
 use zm_model::diffusion::rgb_encoder::resnet18_feature_hw;
 use zm_model::diffusion::spatial_softmax::pos_grid_values;
+use zm_model::fill::{noise_values, signed_values, unit_values};
 use zm_model::lerobot::diffusion::parse_diffusion_config;
-use zm_model::parity::{
-    self, Expected, KeyEntry, noise_values, signed_values, unit_values, write_lerobot_checkpoint,
-};
+use zm_test_support::parity::{self, Expected, KeyEntry, write_lerobot_checkpoint};
 
 /// `model/tests/fixtures/<name>`.
 pub fn fixture(name: &str) -> PathBuf {

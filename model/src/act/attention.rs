@@ -42,7 +42,7 @@ impl MultiHeadAttention {
         device: &Device,
     ) -> Self {
         let in_proj = || {
-            let packed = WeightInit::Xavier.with_gain(std::f64::consts::FRAC_1_SQRT_2);
+            let packed = WeightInit::Xavier.with_gain(core::f64::consts::FRAC_1_SQRT_2);
             zero_bias(linear(d_model, d_model, packed.initializer(), device))
         };
         Self {
@@ -146,7 +146,7 @@ mod tests {
         let qv = q.into_data().try_into_vec::<f32>().unwrap();
         let kv = k.into_data().try_into_vec::<f32>().unwrap();
         let want = reference(&att, &qv, &kv, lq, lk, d);
-        let diff = crate::parity::max_abs_diff(&out, &want);
+        let diff = crate::fill::max_abs_diff(&out, &want);
         assert!(diff < 1e-5, "{diff}");
     }
 

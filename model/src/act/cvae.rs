@@ -3,6 +3,8 @@
 //!
 //! It runs only in training; at inference the latent is zero.
 
+use alloc::vec;
+
 use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, Linear, LinearConfig};
 use burn::tensor::{Bool, Device, Tensor};

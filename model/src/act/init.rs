@@ -4,6 +4,7 @@
 //! bias init (`U(±1/√fan_in)`) when only the weight is re-initialized, so the weight is replaced
 //! after construction here.
 
+use crate::math;
 use burn::module::Param;
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::tensor::Device;
@@ -33,7 +34,7 @@ impl WeightInit {
     pub fn initializer(self) -> Initializer {
         match self {
             Self::TorchDefault => Initializer::KaimingUniform {
-                gain: 1.0 / 3f64.sqrt(),
+                gain: 1.0 / math::sqrt(3.0),
                 fan_out_only: false,
             },
             Self::Xavier => Initializer::XavierUniform { gain: 1.0 },

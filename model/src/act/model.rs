@@ -6,6 +6,9 @@
 //! one shared backbone. The decoder starts from zeros with learned query positions
 //! (`decoder_pos_embed`), and a linear head maps its output to actions.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, Linear, LinearConfig};

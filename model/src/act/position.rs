@@ -3,20 +3,27 @@
 //! LeRobot builds the 1-D table in f64 (numpy) and the 2-D one in f32 (torch); building both in
 //! f64 keeps us within one f32 rounding of either.
 
-use std::f64::consts::PI;
+use crate::math;
+use alloc::vec::Vec;
+
+use core::f64::consts::PI;
 
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// `10000^(2·⌊j/2⌋/dim)`: the wavelength shared by the sine at even `j` and cosine at `j + 1`.
 fn inverse_frequency(j: usize, dim: usize) -> f64 {
-    10000_f64.powf((2 * (j / 2)) as f64 / dim as f64)
+    math::pow(10000.0, (2 * (j / 2)) as f64 / dim as f64)
 }
 
 /// Interleaved `[sin(v/f0), cos(v/f0), sin(v/f2), cos(v/f2), ...]` of length `dim`.
 fn interleaved(v: f64, dim: usize) -> impl Iterator<Item = f64> {
     (0..dim).map(move |j| {
         let angle = v / inverse_frequency(j, dim);
-        if j % 2 == 0 { angle.sin() } else { angle.cos() }
+        if j % 2 == 0 {
+            math::sin(angle)
+        } else {
+            math::cos(angle)
+        }
     })
 }
 

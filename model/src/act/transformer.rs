@@ -3,6 +3,8 @@
 //! Every attention uses `q = k = x + pos` and `v = x`. Post-norm by default (ACT), pre-norm on
 //! request (LeRobot `pre_norm`), with the same residual wiring as LeRobot in both cases.
 
+use alloc::vec::Vec;
+
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
 use burn::tensor::{Bool, Device, Tensor};

@@ -4,6 +4,9 @@
 //! `lerobot_reference()` and `small()` presets are what `../shared/ref/torch_ref.py` builds (full
 //! size and `--small`), which is what the parity fixtures check against.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 

@@ -9,6 +9,7 @@
 
 pub mod config;
 pub mod conv_block;
+#[cfg(feature = "std")]
 pub mod ema;
 pub mod loss;
 pub mod noise;
@@ -22,6 +23,7 @@ pub mod temporal_conv;
 pub mod unet;
 
 pub use config::{BetaSchedule, ConfigError, DiffusionConfig, NoiseSchedulerKind, PredictionType};
+#[cfg(feature = "std")]
 pub use ema::{Ema, EmaConfig, EmaError};
 pub use policy::{DiffusionObservation, DiffusionPolicy, DiffusionTrainBatch, TrainNoise};
 pub use rgb_encoder::{Crop, RgbEncoder, imagenet_normalize_stacked};

@@ -1,6 +1,8 @@
 //! Host-side random draws (noise, timesteps, crop offsets) from a caller-owned RNG, so runs are
 //! reproducible on every backend and independent of burn's global device seed.
 
+use alloc::vec::Vec;
+
 use burn::prelude::*;
 use rand::Rng;
 use rand_distr::StandardNormal;

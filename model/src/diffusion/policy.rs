@@ -1,6 +1,9 @@
 //! `DiffusionModel` of LeRobot: image encoders + conditional U-Net + noise scheduler, with the
 //! global conditioning, the sampler loop and the training loss.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::prelude::*;
 use rand::Rng;
 use rand::SeedableRng;

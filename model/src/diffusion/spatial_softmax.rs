@@ -1,6 +1,9 @@
 //! SpatialSoftmax (Finn et al.; robomimic's port as in LeRobot): a 1×1 conv to K keypoint maps,
 //! a softmax over each map's H·W positions, and the expected (x, y) under it.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;

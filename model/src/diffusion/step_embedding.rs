@@ -1,6 +1,9 @@
 //! The diffusion-step encoder: a sinusoid (sin and cos **concatenated**, not interleaved) then
 //! Linear → Mish → Linear (`DiffusionSinusoidalPosEmb` + `diffusion_step_encoder` of LeRobot).
 
+use crate::math;
+use alloc::vec::Vec;
+
 use burn::nn::activation::Mish;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
@@ -12,13 +15,13 @@ use burn::prelude::*;
 /// f32; this does the same. `dim` must be at least 4.
 pub fn sinusoidal_step_embedding(timesteps: &[usize], dim: usize) -> Vec<f32> {
     let half = dim / 2;
-    let scale = (10_000f64.ln() / (half as f64 - 1.0)) as f32;
-    let freqs: Vec<f32> = (0..half).map(|i| (i as f32 * -scale).exp()).collect();
+    let scale = (math::ln(10_000.0) / (half as f64 - 1.0)) as f32;
+    let freqs: Vec<f32> = (0..half).map(|i| math::expf(i as f32 * -scale)).collect();
     let mut out = Vec::with_capacity(timesteps.len() * 2 * half);
     for &t in timesteps {
         let args: Vec<f32> = freqs.iter().map(|f| t as f32 * f).collect();
-        out.extend(args.iter().map(|a| a.sin()));
-        out.extend(args.iter().map(|a| a.cos()));
+        out.extend(args.iter().map(|&a| math::sinf(a)));
+        out.extend(args.iter().map(|&a| math::cosf(a)));
     }
     out
 }

@@ -8,6 +8,9 @@
 //! `ConvTranspose1d` (same layout as PyTorch), so import, EMA and optimizers are unchanged, and
 //! gradients flow through ordinary tensor ops.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::nn::PaddingConfig1d;
 use burn::nn::conv::{Conv1d, ConvTranspose1d};
 use burn::prelude::*;

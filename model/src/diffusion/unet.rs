@@ -1,6 +1,9 @@
 //! `DiffusionConditionalUnet1d`: a 1-D temporal U-Net over the action trajectory, FiLM-conditioned
 //! on `[step embedding, global conditioning]` in every residual block.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::nn::PaddingConfig1d;
 use burn::nn::conv::{Conv1d, Conv1dConfig, ConvTranspose1d, ConvTranspose1dConfig};
 use burn::prelude::*;
@@ -67,7 +70,7 @@ impl ConditionalUnet1d {
             use_film_scale_modulation: config.use_film_scale_modulation,
         };
         let block = |cin, cout| ConditionalResidualBlock1d::new(spec(cin, cout), device);
-        let widths_in = std::iter::once(config.action_dim).chain(dims.iter().copied());
+        let widths_in = core::iter::once(config.action_dim).chain(dims.iter().copied());
         let in_out: Vec<(usize, usize)> = widths_in.zip(dims.iter().copied()).collect();
 
         let down = in_out

@@ -26,7 +26,7 @@ use super::{
 };
 use crate::act::position::sinusoid_1d;
 use crate::act::{Act, ActConfig, FeedForwardActivation};
-use crate::parity::max_abs_diff;
+use crate::fill::max_abs_diff;
 use crate::resnet::NormKind;
 
 /// What [`load_act`] returns: the network and the facts of the checkpoint a caller needs to

@@ -7,6 +7,7 @@
 //! with AVX-512. Else, while training, the reference with [`super::dropout::forward`]; at
 //! inference (where dropout does nothing) burn's fused attention op.
 
+use crate::math;
 use burn::nn::Dropout;
 use burn::tensor::activation::softmax;
 use burn::tensor::module::attention;
@@ -47,7 +48,7 @@ pub fn reference(
         split_heads(v, n_heads),
     );
     let hd = q.dims()[3];
-    let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / (hd as f64).sqrt());
+    let scores = q.matmul(k.swap_dims(2, 3)) * (1.0 / math::sqrt(hd as f64));
     let scores = match key_padding_mask {
         Some(mask) => scores.mask_fill(expand_mask(mask, n_heads, lq), f32::NEG_INFINITY),
         None => scores,

@@ -36,9 +36,13 @@ fn by_layers(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, keep: f64, device: &Devic
 #[test]
 fn fused_attention_matches_its_reference() {
     if !available() {
-        eprintln!("skipped: fused_attention_matches_its_reference: the kernel needs AVX-512");
+        zm_test_support::skip(
+            "fused_attention_matches_its_reference",
+            "the kernel needs AVX-512",
+        );
         return;
     }
+    zm_test_support::ran_isa("fused_attention_matches_its_reference", "avx512");
     let device = Device::flex();
     let (q, k, v) = (
         tensor([B, LQ, D], 1, &device),
@@ -55,11 +59,13 @@ fn fused_attention_matches_its_reference() {
 #[test]
 fn fused_attention_gradients_match_its_reference() {
     if !available() {
-        eprintln!(
-            "skipped: fused_attention_gradients_match_its_reference: the kernel needs AVX-512"
+        zm_test_support::skip(
+            "fused_attention_gradients_match_its_reference",
+            "the kernel needs AVX-512",
         );
         return;
     }
+    zm_test_support::ran_isa("fused_attention_gradients_match_its_reference", "avx512");
     let device = Device::flex().autodiff();
     let q = tensor::<3>([B, LQ, D], 1, &device).require_grad();
     let k = tensor::<3>([B, LK, D], 2, &device).require_grad();

@@ -14,7 +14,7 @@ writes model/tests/fixtures/<arch>_<size>/ (or --out DIR):
                    path), backbone_current_slice, encoder_out_slice (intermediates);
                    scalars: loss, l1_loss, kld_loss; meta.checksums: full intermediates.
 
-The formula (bit-exact with zm_model::parity) for element i of the tensor named `key`:
+The formula (bit-exact with zm_model::fill) for element i of the tensor named `key`:
     h = fnv1a64(key); x = splitmix64(h ^ i); u = (x >> 40) / 2^24 (f32); s = 2u - 1 (f32)
     running_var -> 0.5 + u; running_mean -> 0.1 s; 1-D "...weight" -> 1 + 0.1 s;
     other 1-D -> 0.1 s; >= 2-D -> s / sqrt(fan_in) with fan_in = N / shape[0]; 0-d, int: left alone.

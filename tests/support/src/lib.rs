@@ -5,11 +5,17 @@
 //! returns; a kernel test calls [`ran_isa`] for each ISA path it exercised. Both print to the
 //! test's output, and when `ZM_TEST_LOG` names a file they append one line to it. `.ci/run`
 //! sets it, and after the tests prints the closing line ([`summary`], via the `zm-test-log` bin).
+//!
+//! With the `parity` feature, [`parity`] reads the PyTorch peer's parity fixtures back into
+//! LeRobot checkpoints.
 
 use std::collections::BTreeSet;
 use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::Path;
+
+#[cfg(feature = "parity")]
+pub mod parity;
 
 /// The environment variable naming the log file.
 pub const LOG_VAR: &str = "ZM_TEST_LOG";

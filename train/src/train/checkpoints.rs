@@ -5,7 +5,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::module::Module;
-use zm_model::checkpoint::{CheckpointMeta, ImageSize, Policy};
+use zm_model::checkpoint::{CheckpointMeta, ImageSize, Network};
 
 use super::{Session, TrainError, Trainer};
 use crate::checkpoint::{self as ckpt, CHECKPOINTS_DIR, LAST, Resumable};
@@ -47,7 +47,7 @@ impl Session<'_> {
         }
         CheckpointMeta {
             format_version: zm_model::checkpoint::FORMAT_VERSION,
-            policy: self.policy.clone(),
+            network: self.policy.clone(),
             action_representation: self.data.manifest.action_repr,
             normalization: self.data.normalizer.normalization(),
             image_size: ImageSize {
@@ -59,13 +59,13 @@ impl Session<'_> {
     }
 
     pub(super) fn save_policy(&self, t: &Trainer, dir: &Path) -> Result<(), TrainError> {
-        let policy = self.eval_net(t)?.into_policy();
+        let policy = self.eval_net(t)?.into_network();
         ckpt::save(dir, &self.meta(t), &policy, None)?;
         Ok(())
     }
 
     pub(super) fn save_last(&self, t: &mut Trainer) -> Result<(), TrainError> {
-        let policy = self.eval_net(t)?.into_policy();
+        let policy = self.eval_net(t)?.into_network();
         let raw = match &t.net {
             Some(Net::Diffusion(m)) => Some(m),
             _ => None,
@@ -87,10 +87,10 @@ impl Session<'_> {
 }
 
 impl Net {
-    pub fn into_policy(self) -> Policy {
+    pub fn into_network(self) -> Network {
         match self {
-            Net::Act(m) => Policy::Act(Box::new(m)),
-            Net::Diffusion(m) => Policy::Diffusion(Box::new(m)),
+            Net::Act(m) => Network::Act(Box::new(m)),
+            Net::Diffusion(m) => Network::Diffusion(Box::new(m)),
         }
     }
 }

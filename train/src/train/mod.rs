@@ -8,7 +8,7 @@ use std::time::Instant;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::Device;
 use indicatif::ProgressBar;
-use zm_model::checkpoint::PolicyConfig;
+use zm_model::checkpoint::NetworkConfig;
 use zm_model::diffusion::{DiffusionPolicy, Ema};
 
 use crate::checkpoint::TrainState;
@@ -47,7 +47,7 @@ struct Session<'a> {
     shape: BatchShape,
     base: Device,
     train_device: Device,
-    policy: PolicyConfig,
+    policy: NetworkConfig,
     /// Where the run stops (`max_steps` may stop it early).
     total_steps: u64,
     /// Steps of all epochs: what the learning-rate schedule spans.

@@ -3,7 +3,7 @@
 
 use burn::module::Module;
 use indicatif::{ProgressBar, ProgressStyle};
-use zm_model::checkpoint::PolicyConfig;
+use zm_model::checkpoint::NetworkConfig;
 
 use super::{Session, Trainer};
 use crate::data::TrainData;
@@ -63,7 +63,7 @@ impl Session<'_> {
     pub(super) fn announce_model(&self, t: &Trainer) {
         let c = self.config;
         let what = match &self.policy {
-            PolicyConfig::Act(a) => format!(
+            NetworkConfig::Act(a) => format!(
                 "ACT d{} ffn{} heads{} enc{} vae{} latent{}",
                 a.dim_model,
                 a.dim_feedforward,
@@ -72,7 +72,7 @@ impl Session<'_> {
                 a.n_vae_encoder_layers,
                 a.latent_dim
             ),
-            PolicyConfig::Diffusion(d) => format!(
+            NetworkConfig::Diffusion(d) => format!(
                 "DP down_dims {:?} horizon {} keypoints {}",
                 d.down_dims, d.horizon, d.spatial_softmax_num_keypoints
             ),

@@ -52,7 +52,7 @@ impl Session<'_> {
             adamw(&self.config.optim),
             self.config.ema,
         )?;
-        if r.meta.policy != self.policy {
+        if r.meta.network != self.policy {
             return Err(TrainError::ResumeMismatch(format!(
                 "{} holds another network than the config builds",
                 dir.display()

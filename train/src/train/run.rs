@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use indicatif::ProgressBar;
 use zm_datasets::taxonomy::Skill;
-use zm_model::checkpoint::PolicyConfig;
+use zm_model::checkpoint::NetworkConfig;
 
 use super::error::io_err;
 use super::plan::epoch_plan;
@@ -69,8 +69,8 @@ pub fn run(config: TrainConfig, opts: &RunOptions) -> Result<RunSummary, TrainEr
 
     let policy = policy_config(&config, size);
     let horizon = match &policy {
-        PolicyConfig::Act(c) => c.chunk_size,
-        PolicyConfig::Diffusion(c) => c.horizon,
+        NetworkConfig::Act(c) => c.chunk_size,
+        NetworkConfig::Diffusion(c) => c.horizon,
     };
     let shape = BatchShape {
         image: size,

@@ -1,5 +1,8 @@
 //! DDIM (η = 0): the deterministic sampler LeRobot uses with `noise_scheduler_type = "DDIM"`.
 
+use crate::math;
+use alloc::vec::Vec;
+
 use burn::prelude::*;
 
 use super::{NoiseSchedule, StepRule, leading_timesteps};
@@ -51,7 +54,7 @@ impl Ddim {
         let alpha_prod_prev = self.alpha_prod_prev(timestep);
         let (x0, eps) = self.rule.split(model_output, sample, alpha_prod_t);
         // η = 0, so σₜ = 0 and the direction term is √(1 − ᾱ_prev − 0).
-        let direction = eps.mul_scalar((1.0 - alpha_prod_prev).sqrt());
-        x0.mul_scalar(alpha_prod_prev.sqrt()) + direction
+        let direction = eps.mul_scalar(math::sqrtf(1.0 - alpha_prod_prev));
+        x0.mul_scalar(math::sqrtf(alpha_prod_prev)) + direction
     }
 }

@@ -1,5 +1,8 @@
 //! DDPM ancestral sampling, diffusers' `DDPMScheduler.step` with `variance_type = "fixed_small"`.
 
+use crate::math;
+use alloc::vec::Vec;
+
 use burn::prelude::*;
 
 use super::{NoiseSchedule, StepRule, leading_timesteps};
@@ -67,9 +70,13 @@ impl Ddpm {
         let variance = (beta_prod_prev / beta_prod_t * current_beta).max(1e-20);
         DdpmCoefficients {
             alpha_prod_t,
-            original_coeff: alpha_prod_prev.sqrt() * current_beta / beta_prod_t,
-            current_coeff: current_alpha.sqrt() * beta_prod_prev / beta_prod_t,
-            std_dev: if timestep > 0 { variance.sqrt() } else { 0.0 },
+            original_coeff: math::sqrtf(alpha_prod_prev) * current_beta / beta_prod_t,
+            current_coeff: math::sqrtf(current_alpha) * beta_prod_prev / beta_prod_t,
+            std_dev: if timestep > 0 {
+                math::sqrtf(variance)
+            } else {
+                0.0
+            },
         }
     }
 

@@ -13,6 +13,7 @@ pub use ddim::Ddim;
 pub use ddpm::Ddpm;
 pub use schedule::{NoiseSchedule, leading_timesteps, squaredcos_cap_v2_betas};
 
+use crate::math;
 use burn::prelude::*;
 
 use super::config::{DiffusionConfig, NoiseSchedulerKind, PredictionType};
@@ -47,13 +48,13 @@ impl StepRule {
         let beta_prod_t = 1.0 - alpha_prod_t;
         let (x0, eps) = match self.prediction_type {
             PredictionType::Epsilon => {
-                let x0 = (sample - model_output.clone().mul_scalar(beta_prod_t.sqrt()))
-                    .div_scalar(alpha_prod_t.sqrt());
+                let x0 = (sample - model_output.clone().mul_scalar(math::sqrtf(beta_prod_t)))
+                    .div_scalar(math::sqrtf(alpha_prod_t));
                 (x0, model_output)
             }
             PredictionType::Sample => {
-                let eps = (sample - model_output.clone().mul_scalar(alpha_prod_t.sqrt()))
-                    .div_scalar(beta_prod_t.sqrt());
+                let eps = (sample - model_output.clone().mul_scalar(math::sqrtf(alpha_prod_t)))
+                    .div_scalar(math::sqrtf(beta_prod_t));
                 (model_output, eps)
             }
         };

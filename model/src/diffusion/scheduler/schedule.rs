@@ -1,17 +1,20 @@
 //! β / ᾱ tables and the forward (noising) process shared by DDPM and DDIM.
 
+use alloc::vec;
+use alloc::vec::Vec;
+
 use burn::prelude::*;
 
 use crate::diffusion::config::{BetaSchedule, DiffusionConfig};
+use crate::math;
 
 /// diffusers' cap on β, which keeps the last cosine step finite.
 const MAX_BETA: f64 = 0.999;
 
 /// Glide's cosine `ᾱ(t)` at a fraction `t ∈ [0, 1]` of the schedule, in f64 like Python's `math`.
 fn cosine_alpha_bar(t: f64) -> f64 {
-    ((t + 0.008) / 1.008 * std::f64::consts::PI / 2.0)
-        .cos()
-        .powi(2)
+    let c = math::cos((t + 0.008) / 1.008 * core::f64::consts::PI / 2.0);
+    c * c
 }
 
 /// `betas_for_alpha_bar(n)` of diffusers: `βᵢ = min(1 − ᾱ((i+1)/n) / ᾱ(i/n), 0.999)` computed in
@@ -120,8 +123,8 @@ impl NoiseSchedule {
                 .collect();
             Tensor::<1>::from_data(TensorData::new(values, [batch]), &device).reshape([batch, 1, 1])
         };
-        let signal = coefficient(&|a| a.sqrt());
-        let spread = coefficient(&|a| (1.0 - a).sqrt());
+        let signal = coefficient(&math::sqrtf);
+        let spread = coefficient(&|a| math::sqrtf(1.0 - a));
         original * signal + noise * spread
     }
 }

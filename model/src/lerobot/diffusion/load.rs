@@ -10,10 +10,10 @@ use super::config::parse_diffusion_config;
 use super::keys::{encoder_prefix, parameter_targets};
 use crate::diffusion::DiffusionPolicy;
 use crate::diffusion::config::DiffusionConfig;
+use crate::fill::max_abs_diff;
 use crate::lerobot::{
     LerobotImportError, MappedTensor, RawTensor, apply_tensors, read_safetensors,
 };
-use crate::parity::max_abs_diff;
 
 /// What [`load_diffusion`] returns: the network and the facts of the checkpoint a caller needs
 /// to feed it.

@@ -1,0 +1,147 @@
+//! Checkpoint directories on disk: saved atomically, loaded all or nothing.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::Device;
+use zm_core::action::ActionRepr;
+use zm_core::atomic;
+
+use super::{
+    CONFIG_FILE, Checkpoint, CheckpointError, CheckpointMeta, Network, NetworkConfig, WEIGHTS_FILE,
+    parse_meta,
+};
+use crate::act::Act;
+use crate::diffusion::DiffusionPolicy;
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// Save `policy` with `meta` into `dir`, replacing an existing checkpoint there. The statistics
+/// are validated and the arch must agree; [`save_act`] / [`save_diffusion`] also check that
+/// `meta.network` is the network's own config.
+pub fn save(dir: &Path, meta: &CheckpointMeta, policy: &Network) -> Result<(), CheckpointError> {
+    meta.validate()?;
+    let found = match policy {
+        Network::Act(_) => "act",
+        Network::Diffusion(_) => "diffusion",
+    };
+    if found != meta.network.arch() {
+        return Err(CheckpointError::WrongArch {
+            expected: meta.network.arch(),
+            found,
+        });
+    }
+    let tmp = atomic::sibling(dir, "tmp");
+    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    let written = write_files(&tmp, meta, policy)
+        .and_then(|()| atomic::replace_dir(&tmp, dir).map_err(io_err(dir)));
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    written
+}
+
+/// Save an ACT network (see [`save`]).
+pub fn save_act(dir: &Path, meta: &CheckpointMeta, model: &Act) -> Result<(), CheckpointError> {
+    if meta.network != NetworkConfig::Act(model.config().clone()) {
+        return Err(CheckpointError::Model(
+            "meta.network is not this ACT network's config".into(),
+        ));
+    }
+    save(dir, meta, &Network::Act(Box::new(model.clone())))
+}
+
+/// Save a Diffusion Policy network (see [`save`]).
+pub fn save_diffusion(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    model: &DiffusionPolicy,
+) -> Result<(), CheckpointError> {
+    if meta.network != NetworkConfig::Diffusion(model.config().clone()) {
+        return Err(CheckpointError::Model(
+            "meta.network is not this Diffusion Policy network's config".into(),
+        ));
+    }
+    save(dir, meta, &Network::Diffusion(Box::new(model.clone())))
+}
+
+fn write_files(tmp: &Path, meta: &CheckpointMeta, policy: &Network) -> Result<(), CheckpointError> {
+    let config_path = tmp.join(CONFIG_FILE);
+    let json = serde_json::to_string_pretty(meta).map_err(|source| CheckpointError::Json {
+        path: config_path.display().to_string(),
+        source,
+    })?;
+    std::fs::write(&config_path, json).map_err(io_err(&config_path))?;
+    let weights = tmp.join(WEIGHTS_FILE);
+    let record = match policy {
+        Network::Act(m) => m.clone().into_record(),
+        Network::Diffusion(m) => m.clone().into_record(),
+    };
+    record.save(&weights).map_err(|e| CheckpointError::Weights {
+        path: weights.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// Read and check `<dir>/config.json` only.
+pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+    parse_meta(&text, &path.display().to_string())
+}
+
+/// Load a checkpoint onto `device`.
+pub fn load(dir: &Path, device: &Device) -> Result<Checkpoint, CheckpointError> {
+    let meta = read_meta(dir)?;
+    let weights = dir.join(WEIGHTS_FILE);
+    let weights_err = |e: burn::store::RecordError| CheckpointError::Weights {
+        path: weights.display().to_string(),
+        message: e.to_string(),
+    };
+    let record = ModuleRecord::load(&weights).map_err(weights_err)?;
+    let network = match &meta.network {
+        NetworkConfig::Act(config) => {
+            let model =
+                Act::new(config, device).map_err(|e| CheckpointError::Model(e.to_string()))?;
+            Network::Act(Box::new(
+                model.try_load_record(record).map_err(weights_err)?,
+            ))
+        }
+        NetworkConfig::Diffusion(config) => {
+            let model = DiffusionPolicy::new(config.clone(), device)
+                .map_err(|e| CheckpointError::Model(e.to_string()))?;
+            Network::Diffusion(Box::new(
+                model.try_load_record(record).map_err(weights_err)?,
+            ))
+        }
+    };
+    Ok(Checkpoint { meta, network })
+}
+
+/// Load an ACT checkpoint, refusing another arch or (when given) another representation.
+pub fn load_act(
+    dir: &Path,
+    device: &Device,
+    representation: Option<ActionRepr>,
+) -> Result<(Act, CheckpointMeta), CheckpointError> {
+    let meta = read_meta(dir)?;
+    if let NetworkConfig::Diffusion(_) = meta.network {
+        return Err(CheckpointError::WrongArch {
+            expected: "act",
+            found: "diffusion",
+        });
+    }
+    if let Some(expected) = representation.filter(|r| *r != meta.action_representation) {
+        return Err(CheckpointError::WrongRepresentation {
+            expected,
+            found: meta.action_representation,
+        });
+    }
+    load(dir, device)?.into_act()
+}
