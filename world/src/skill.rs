@@ -1,5 +1,6 @@
 //! The skills the world can stage: the generator films a person doing one, the simulator asks a
-//! robot to do it. Each names the part it moves and which way.
+//! robot to do it. An articulated skill names the part it moves and which way; an object skill
+//! names what the hand does with a free object ([`crate::object`]).
 
 use core::fmt;
 use core::str::FromStr;
@@ -16,10 +17,49 @@ pub enum SynthSkill {
     SlideClosing,
     HingeOpening,
     HingeClosing,
+    Pouring,
+    Picking,
+    Placing,
+    Cutting,
+    Stirring,
+}
+
+/// What the hand does with a free object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectSkill {
+    Pouring,
+    Picking,
+    Placing,
+    Cutting,
+    Stirring,
+}
+
+/// What a skill acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SkillTarget {
+    /// An articulated part of the kitchen.
+    Part(PartKind),
+    /// A free object.
+    Object(ObjectSkill),
 }
 
 impl SynthSkill {
-    pub const ALL: [SynthSkill; 4] = [
+    /// The paper's nine skills.
+    pub const ALL: [SynthSkill; 9] = [
+        SynthSkill::SlideOpening,
+        SynthSkill::SlideClosing,
+        SynthSkill::HingeOpening,
+        SynthSkill::HingeClosing,
+        SynthSkill::Pouring,
+        SynthSkill::Picking,
+        SynthSkill::Placing,
+        SynthSkill::Cutting,
+        SynthSkill::Stirring,
+    ];
+
+    /// The four that move a drawer or a cupboard door.
+    pub const ARTICULATED: [SynthSkill; 4] = [
         SynthSkill::SlideOpening,
         SynthSkill::SlideClosing,
         SynthSkill::HingeOpening,
@@ -32,18 +72,40 @@ impl SynthSkill {
             SynthSkill::SlideClosing => "slide_closing",
             SynthSkill::HingeOpening => "hinge_opening",
             SynthSkill::HingeClosing => "hinge_closing",
+            SynthSkill::Pouring => "pouring",
+            SynthSkill::Picking => "picking",
+            SynthSkill::Placing => "placing",
+            SynthSkill::Cutting => "cutting",
+            SynthSkill::Stirring => "stirring",
         }
     }
 
-    /// The kind of part the skill moves.
-    pub fn part_kind(self) -> PartKind {
+    /// What the skill acts on.
+    pub fn target(self) -> SkillTarget {
         match self {
-            SynthSkill::SlideOpening | SynthSkill::SlideClosing => PartKind::Drawer,
-            SynthSkill::HingeOpening | SynthSkill::HingeClosing => PartKind::Door,
+            SynthSkill::SlideOpening | SynthSkill::SlideClosing => {
+                SkillTarget::Part(PartKind::Drawer)
+            }
+            SynthSkill::HingeOpening | SynthSkill::HingeClosing => {
+                SkillTarget::Part(PartKind::Door)
+            }
+            SynthSkill::Pouring => SkillTarget::Object(ObjectSkill::Pouring),
+            SynthSkill::Picking => SkillTarget::Object(ObjectSkill::Picking),
+            SynthSkill::Placing => SkillTarget::Object(ObjectSkill::Placing),
+            SynthSkill::Cutting => SkillTarget::Object(ObjectSkill::Cutting),
+            SynthSkill::Stirring => SkillTarget::Object(ObjectSkill::Stirring),
         }
     }
 
-    /// Whether the part ends more open than it starts.
+    /// The kind of part an articulated skill moves; `None` for an object skill.
+    pub fn part_kind(self) -> Option<PartKind> {
+        match self.target() {
+            SkillTarget::Part(kind) => Some(kind),
+            SkillTarget::Object(_) => None,
+        }
+    }
+
+    /// Whether the part ends more open than it starts (articulated skills).
     pub fn opens(self) -> bool {
         matches!(self, SynthSkill::SlideOpening | SynthSkill::HingeOpening)
     }
@@ -57,7 +119,7 @@ impl fmt::Display for SynthSkill {
 
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "the generator cannot film skill '{0}' (it films slide_opening, slide_closing, hinge_opening, hinge_closing)"
+    "unknown skill '{0}' (the skills: slide_opening, slide_closing, hinge_opening, hinge_closing, pouring, picking, placing, cutting, stirring)"
 )]
 pub struct UnknownSynthSkill(pub String);
 
@@ -87,6 +149,19 @@ mod tests {
             "Slide-Opening".parse::<SynthSkill>().ok(),
             Some(SynthSkill::SlideOpening)
         );
-        assert!("pouring".parse::<SynthSkill>().is_err());
+        assert_eq!(
+            "pouring".parse::<SynthSkill>().ok(),
+            Some(SynthSkill::Pouring)
+        );
+        let err = "pour".parse::<SynthSkill>().unwrap_err().to_string();
+        for skill in SynthSkill::ALL {
+            assert!(err.contains(skill.name()), "{err}");
+        }
+        assert!(
+            SynthSkill::ARTICULATED
+                .iter()
+                .all(|s| s.part_kind().is_some())
+        );
+        assert_eq!(SynthSkill::Stirring.part_kind(), None);
     }
 }

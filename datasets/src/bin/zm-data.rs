@@ -66,7 +66,8 @@ struct SynthArgs {
     /// Output directory (the raw EPIC root); written atomically.
     #[arg(long)]
     out: PathBuf,
-    /// Skills to perform, comma-separated: slide_opening, slide_closing, hinge_opening, hinge_closing.
+    /// Skills to perform, comma-separated: slide_opening, slide_closing, hinge_opening,
+    /// hinge_closing, pouring, picking, placing, cutting, stirring.
     #[arg(long, default_value = "slide_opening", value_delimiter = ',')]
     skill: Vec<SynthSkill>,
     /// Number of clips (one video each).

@@ -15,7 +15,9 @@ use zm_core::camera::Intrinsics;
 use zm_core::pose::Pose;
 use zm_world::camera_motion::{HeadMotion, egocentric_eye, gaussian_vector};
 use zm_world::motion::{interpolate_pose, min_jerk, min_jerk_between};
+use zm_world::object::ObjectStage;
 use zm_world::scene::{Kitchen, KitchenState, PartKind};
+use zm_world::skill::SkillTarget;
 
 /// Everything about one frame of a clip's video, before rendering.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,6 +29,8 @@ pub struct FramePlan {
     pub state: KitchenState,
     /// The true wrist pose (the official wrist frame, see [`super::hand_model`]), metric world.
     pub t_world_wrist: Pose,
+    /// The held object's world pose (object skills).
+    pub held: Option<Pose>,
     pub grip: f64,
     /// Where the forearm ends, world frame.
     pub elbow: Point3<f64>,
@@ -50,8 +54,8 @@ pub struct ClipPlan {
     /// The narration's spoken time, as a frame number.
     pub narration_frame: u64,
     pub kitchen: Kitchen,
-    /// Index of the part the hand moves, in `kitchen.parts`.
-    pub part: usize,
+    /// What the hand moves.
+    pub subject: Subject,
     pub hand: HandModel,
     pub camera: Intrinsics,
     /// COLMAP units per metre of this video's reconstruction.
@@ -65,6 +69,33 @@ pub struct ClipPlan {
     pub exposure: f32,
 }
 
+/// What the hand moves in a clip.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Subject {
+    /// The articulated part of this index in `kitchen.parts`.
+    Part(usize),
+    /// A free object, with what stands beside it and the path the skill moves it on.
+    Object(Box<ObjectStage>),
+}
+
+impl ClipPlan {
+    /// The index of the part the hand moves (articulated skills).
+    pub fn part(&self) -> Option<usize> {
+        match self.subject {
+            Subject::Part(i) => Some(i),
+            Subject::Object(_) => None,
+        }
+    }
+
+    /// The staged object skill (object skills).
+    pub fn object_stage(&self) -> Option<&ObjectStage> {
+        match &self.subject {
+            Subject::Object(stage) => Some(stage),
+            Subject::Part(_) => None,
+        }
+    }
+}
+
 /// The random generator of clip `index`: its own ChaCha stream of the master seed, so clips are
 /// independent of each other and of the order they are made in.
 pub fn clip_rng(seed: u64, index: usize) -> ChaCha8Rng {
@@ -75,16 +106,16 @@ pub fn clip_rng(seed: u64, index: usize) -> ChaCha8Rng {
 
 /// The phases of a clip's video, in frames.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Timeline {
-    pre: usize,
-    approach: usize,
-    manipulation: usize,
-    hold: usize,
-    post: usize,
+pub(super) struct Timeline {
+    pub(super) pre: usize,
+    pub(super) approach: usize,
+    pub(super) manipulation: usize,
+    pub(super) hold: usize,
+    pub(super) post: usize,
 }
 
 impl Timeline {
-    fn random<R: Rng + ?Sized>(rng: &mut R, config: &SynthConfig) -> Timeline {
+    pub(super) fn random<R: Rng + ?Sized>(rng: &mut R, config: &SynthConfig) -> Timeline {
         let [lo, hi] = config.frames_per_clip;
         let length = rng.random_range(lo..=hi.max(lo));
         let approach = ((length as f64 * rng.random_range(0.2..0.3)).round() as usize).max(3);
@@ -100,21 +131,22 @@ impl Timeline {
         }
     }
 
-    fn clip_length(&self) -> usize {
+    pub(super) fn clip_length(&self) -> usize {
         self.approach + self.manipulation + self.hold
     }
 
-    fn total(&self) -> usize {
+    pub(super) fn total(&self) -> usize {
         self.pre + self.clip_length() + self.post
     }
 }
 
-/// Where the hand is and what the part does at one frame.
-struct HandKeyframe {
-    q: f64,
-    t_world_wrist: Pose,
-    grip: f64,
-    contact: i32,
+/// Where the hand is and what the part (or the held object) does at one frame.
+pub(super) struct HandKeyframe {
+    pub(super) q: f64,
+    pub(super) t_world_wrist: Pose,
+    pub(super) held: Option<Pose>,
+    pub(super) grip: f64,
+    pub(super) contact: i32,
 }
 
 /// Plans clip `index` of the configured set.
@@ -123,8 +155,14 @@ pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthEr
     let mut rng = clip_rng(config.seed, index);
     let skill = config.skills[index % config.skills.len()];
     let kitchen = Kitchen::random(&mut rng, &config.kitchen);
+    let kind = match skill.target() {
+        SkillTarget::Part(kind) => kind,
+        SkillTarget::Object(object_skill) => {
+            return super::object_clip::plan(config, index, rng, kitchen, skill, object_skill);
+        }
+    };
     let part = *kitchen
-        .parts_of_kind(skill.part_kind())
+        .parts_of_kind(kind)
         .choose(&mut rng)
         .ok_or(SynthError::NoPart { clip: index, skill })?;
     let hand = HandModel::random(&mut rng);
@@ -143,34 +181,75 @@ pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthEr
 
     let camera = random_camera(&mut rng, config.image_size);
     let head = random_head(&mut rng, &kitchen, part, &keyframes, timeline.total());
-    let wrist_start = keyframes[timeline.pre].t_world_wrist.translation.vector;
     let handle_start = kitchen.parts[part].handle_pose(q_start).translation.vector;
-    let missed = config.detector.missed_frames(&mut rng, timeline.total());
+    let clip = ClipScene {
+        kitchen,
+        subject: Subject::Part(part),
+        hand,
+        camera,
+        head,
+        look_start: handle_start,
+    };
+    Ok(assemble(
+        config, index, &mut rng, skill, clip, &keyframes, &timeline,
+    ))
+}
+
+/// What a clip films, before its frames are laid out.
+pub(super) struct ClipScene {
+    pub(super) kitchen: Kitchen,
+    pub(super) subject: Subject,
+    pub(super) hand: HandModel,
+    pub(super) camera: Intrinsics,
+    pub(super) head: HeadMotion,
+    /// Where the person looks at first (the handle, the object); the gaze drifts towards the hand.
+    pub(super) look_start: Vector3<f64>,
+}
+
+/// The frames of a clip from its hand keyframes, then its ids, narration and scale (drawn in
+/// this order from `rng`, after the scene).
+pub(super) fn assemble(
+    config: &SynthConfig,
+    index: usize,
+    rng: &mut ChaCha8Rng,
+    skill: SynthSkill,
+    clip: ClipScene,
+    keyframes: &[HandKeyframe],
+    timeline: &Timeline,
+) -> ClipPlan {
+    let ClipScene {
+        kitchen,
+        subject,
+        hand,
+        camera,
+        head,
+        look_start,
+    } = clip;
+    let wrist_start = keyframes[timeline.pre].t_world_wrist.translation.vector;
+    let missed = config.detector.missed_frames(rng, timeline.total());
     let mut frames = Vec::with_capacity(timeline.total());
     for (k, key) in keyframes.iter().enumerate() {
         let grasp_point = key.t_world_wrist * Point3::from(GRASP_POINT);
-        let target = Point3::from(handle_start.lerp(&grasp_point.coords, 0.6));
+        let target = Point3::from(look_start.lerp(&grasp_point.coords, 0.6));
         let hand_offset = key.t_world_wrist.translation.vector - wrist_start;
         let t_cw = head.t_cw(k as f64 / config.fps, k, &target, &hand_offset);
         let mut state = kitchen.rest_state();
-        state.set(part, key.q);
+        if let Subject::Part(part) = subject {
+            state.set(part, key.q);
+        }
         let detection = if missed[k] {
             None
         } else {
-            config.detector.detect(
-                &mut rng,
-                &hand,
-                key.grip,
-                &key.t_world_wrist,
-                &t_cw,
-                &camera,
-            )
+            config
+                .detector
+                .detect(rng, &hand, key.grip, &key.t_world_wrist, &t_cw, &camera)
         };
         frames.push(FramePlan {
             frame: k as u64 + 1,
             t_cw,
             state,
             t_world_wrist: key.t_world_wrist,
+            held: key.held,
             grip: key.grip,
             elbow: elbow(&key.t_world_wrist, &t_cw, hand.size),
             contact: key.contact,
@@ -182,11 +261,15 @@ pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthEr
     let video_id = format!("{participant_id}_{:03}", index + 1);
     let start_frame = timeline.pre as u64 + 1;
     let stop_frame = (timeline.pre + timeline.clip_length()) as u64;
-    let words = narrate(skill, &mut rng);
+    let stage = match &subject {
+        Subject::Object(stage) => Some(stage.as_ref()),
+        Subject::Part(_) => None,
+    };
+    let words = narrate(skill, stage, rng);
     let narration_frame = (start_frame as i64 + rng.random_range(-10..=10)).max(1) as u64;
     let [lo, hi] = config.scale_range;
     let scale = (rng.random_range(lo.ln()..=hi.ln().max(lo.ln()))).exp();
-    Ok(ClipPlan {
+    ClipPlan {
         index,
         skill,
         narration_id: format!("{video_id}_0"),
@@ -195,7 +278,7 @@ pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthEr
         words,
         narration_frame,
         kitchen,
-        part,
+        subject,
         hand,
         camera,
         scale,
@@ -204,7 +287,7 @@ pub fn plan_clip(config: &SynthConfig, index: usize) -> Result<ClipPlan, SynthEr
         frames,
         frame_seed: rng.random(),
         exposure: rng.random_range(0.9..1.1),
-    })
+    }
 }
 
 /// Start and end joint positions of the moved part.
@@ -231,7 +314,7 @@ fn joint_travel<R: Rng + ?Sized>(
 /// front (wrist z = −handle z), thumb along the bar (wrist x = handle x), palm facing the handle's
 /// +y side (palm down on a drawer bar, towards the left on a vertical door bar), perturbed so
 /// no two grasps are alike.
-fn random_grip<R: Rng + ?Sized>(rng: &mut R, bar_length: f64) -> Pose {
+pub(super) fn random_grip<R: Rng + ?Sized>(rng: &mut R, bar_length: f64) -> Pose {
     let base = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
     let wobble = UnitQuaternion::from_euler_angles(
         rng.random_range(-0.2..0.2),
@@ -281,6 +364,7 @@ fn hand_keyframes<R: Rng + ?Sized>(
         keys.push(HandKeyframe {
             q: q_start,
             t_world_wrist: reach_start,
+            held: None,
             grip: open_grip,
             contact: CONTACT_NONE,
         });
@@ -290,6 +374,7 @@ fn hand_keyframes<R: Rng + ?Sized>(
         keys.push(HandKeyframe {
             q: q_start,
             t_world_wrist: interpolate_pose(&reach_start, &grasp_start, s),
+            held: None,
             grip: open_grip + (1.0 - open_grip) * min_jerk((s - 0.5) * 2.0),
             contact: CONTACT_NONE,
         });
@@ -299,6 +384,7 @@ fn hand_keyframes<R: Rng + ?Sized>(
         keys.push(HandKeyframe {
             q,
             t_world_wrist: grasp_at(q),
+            held: None,
             grip: 1.0,
             contact: CONTACT_FURNITURE,
         });
@@ -307,6 +393,7 @@ fn hand_keyframes<R: Rng + ?Sized>(
         keys.push(HandKeyframe {
             q: q_end,
             t_world_wrist: grasp_end,
+            held: None,
             grip: 1.0,
             contact: CONTACT_FURNITURE,
         });
@@ -316,6 +403,7 @@ fn hand_keyframes<R: Rng + ?Sized>(
         keys.push(HandKeyframe {
             q: q_end,
             t_world_wrist: interpolate_pose(&grasp_end, &release_end, s),
+            held: None,
             grip: 1.0 + (open_grip - 1.0) * s,
             contact: CONTACT_NONE,
         });
@@ -325,7 +413,7 @@ fn hand_keyframes<R: Rng + ?Sized>(
 
 /// EPIC's camera at the configured image size: fx ≈ 250, fy ≈ 249 at 456×256, principal point at
 /// the centre, no distortion.
-fn random_camera<R: Rng + ?Sized>(rng: &mut R, image_size: [u32; 2]) -> Intrinsics {
+pub(super) fn random_camera<R: Rng + ?Sized>(rng: &mut R, image_size: [u32; 2]) -> Intrinsics {
     let fx = rng.random_range(248.0..253.0);
     let fy = fx * rng.random_range(0.993..0.998);
     Intrinsics::pinhole(456, 256, fx, fy, 228.0, 128.0).resized(image_size[0], image_size[1])

@@ -1,4 +1,5 @@
-//! Rendering one planned frame: the kitchen at the frame's joint state plus the hand, camera
+//! Rendering one planned frame: the kitchen at the frame's joint state (and the free objects of
+//! an object skill) plus the hand, camera
 //! effects (exposure, vignetting, sensor noise), JPEG encoding, and the sparse SfM points the
 //! frame contributes.
 
@@ -26,6 +27,13 @@ pub fn render_plan_frame(plan: &ClipPlan, k: usize) -> Option<Frame> {
     let mut parts = render::Mesh::new();
     for (i, part) in plan.kitchen.parts.iter().enumerate() {
         parts.append(&part.mesh_at(frame.state.position(i)));
+    }
+    if let Some(stage) = plan.object_stage() {
+        if let Some(companion) = &stage.companion {
+            parts.append(&companion.object.mesh_at(&companion.pose, labels::OBJECT));
+        }
+        let held = frame.held.unwrap_or(stage.held.pose);
+        parts.append(&stage.held.object.mesh_at(&held, labels::HELD));
     }
     let hand = plan
         .hand
@@ -77,12 +85,23 @@ fn sample_points(
     // SfM triangulates a drawer or door from the many frames in which it stands still (in a real
     // video it rests at its start position before and after the narrated action), so its surface
     // is in the reconstruction while at rest and missing once it moves.
-    let rest = plan
-        .frames
-        .first()
-        .map(|f| f.state.position(plan.part))
-        .unwrap_or(0.0);
-    let part_moved = (plan.frames[k].state.position(plan.part) - rest).abs() > 1e-6;
+    // The same holds for a free object: in the reconstruction until the hand moves it.
+    let part_moved = match (plan.part(), plan.frames.first()) {
+        (Some(part), Some(first)) => {
+            (plan.frames[k].state.position(part) - first.state.position(part)).abs() > 1e-6
+        }
+        _ => false,
+    };
+    let held_moved = match (
+        plan.frames.first().and_then(|f| f.held),
+        plan.frames[k].held,
+    ) {
+        (Some(rest), Some(now)) => {
+            (rest.translation.vector - now.translation.vector).norm() > 1e-6
+                || rest.rotation.angle_to(&now.rotation) > 1e-6
+        }
+        _ => false,
+    };
     let mut out = Vec::with_capacity(count);
     // Rejected pixels (hand, moving part) do not count, so allow a few retries per point.
     for _ in 0..count * 3 {
@@ -91,8 +110,11 @@ fn sample_points(
         }
         let (x, y) = (rng.random_range(0..width), rng.random_range(0..height));
         let label = frame.labels.get(x, y).unwrap_or(render::LABEL_BACKGROUND);
-        let moving = part_moved
-            && matches!(labels::decode(label), LabelKind::Part(i) | LabelKind::Handle(i) if i == plan.part);
+        let moving = match labels::decode(label) {
+            LabelKind::Part(i) | LabelKind::Handle(i) => part_moved && plan.part() == Some(i),
+            LabelKind::Held => held_moved,
+            _ => false,
+        };
         if moving
             || matches!(
                 labels::decode(label),

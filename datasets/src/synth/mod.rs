@@ -2,8 +2,9 @@
 //! readers and the curation run end to end without EPIC-KITCHENS.
 //!
 //! Each clip is one video: a random kitchen ([`zm_world::scene`]), a right hand that reaches for a
-//! drawer or cupboard handle, grasps it and slides or swings the part, filmed by a shaky head
-//! camera and rendered by [`zm_world::render`]. The hand files carry detector-like noise, the
+//! drawer or cupboard handle, grasps it and slides or swings the part (or grasps a free object on
+//! the counter and picks, places, pours, cuts or stirs with it, [`zm_world::object`]), filmed by
+//! a shaky head camera and rendered by [`zm_world::render`]. The hand files carry detector-like noise, the
 //! EPIC-Fields file an unknown per-video scale and a few unregistered frames, and
 //! `synth_truth.json` the noise-free metric truth. Output is deterministic in the seed and
 //! written atomically (built in a temporary folder beside the target, then renamed).
@@ -12,6 +13,7 @@ pub mod clip;
 pub mod detector;
 pub mod frame_render;
 pub mod hand_model;
+mod object_clip;
 pub mod skill;
 pub mod truth;
 pub mod writer;
@@ -64,7 +66,7 @@ pub struct SynthConfig {
 impl Default for SynthConfig {
     fn default() -> Self {
         Self {
-            skills: SynthSkill::ALL.to_vec(),
+            skills: SynthSkill::ARTICULATED.to_vec(),
             clips: 8,
             seed: 0,
             fps: 30.0,
@@ -327,5 +329,7 @@ fn replace_dir(staging: PathBuf, target: &Path, overwrite: bool) -> Result<(), S
     zm_core::atomic::replace_dir(&staging, target).map_err(|e| failed(target, e))
 }
 
+#[cfg(test)]
+mod object_tests;
 #[cfg(test)]
 mod tests;

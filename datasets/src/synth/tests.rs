@@ -67,7 +67,8 @@ fn the_grasped_handle_is_where_the_hand_is_in_the_image() {
     let mut checked = 0;
     for index in 0..4 {
         let plan = plan_clip(&config, index).expect("plan");
-        let handle_label = labels::handle(plan.part);
+        let part_index = plan.part().expect("an articulated clip");
+        let handle_label = labels::handle(part_index);
         let Some(k) = plan
             .frames
             .iter()
@@ -78,7 +79,7 @@ fn the_grasped_handle_is_where_the_hand_is_in_the_image() {
         let frame = &plan.frames[k];
         // The grasp point sits on the handle bar.
         let on_bar = frame.t_world_wrist * Point3::from(GRASP_POINT);
-        let handle = plan.kitchen.parts[plan.part].handle_pose(frame.state.position(plan.part));
+        let handle = plan.kitchen.parts[part_index].handle_pose(frame.state.position(part_index));
         let in_handle = handle.inverse() * on_bar;
         assert!(
             in_handle.y.abs() < 1e-9 && in_handle.z.abs() < 1e-9,
@@ -142,15 +143,16 @@ fn window_labels(labels: &render::LabelMap, centre: &Point2<f64>, radius: i64) -
 
 #[test]
 fn skills_move_their_part_the_right_way() {
-    for (i, skill) in SynthSkill::ALL.into_iter().enumerate() {
+    for (i, skill) in SynthSkill::ARTICULATED.into_iter().enumerate() {
         let config = SynthConfig {
             skills: vec![skill],
             ..small_config(20 + i as u64, 1)
         };
         let plan = plan_clip(&config, 0).expect("plan");
-        let part = &plan.kitchen.parts[plan.part];
-        assert_eq!(part.kind, skill.part_kind());
-        let q_at = |frame: u64| plan.frames[(frame - 1) as usize].state.position(plan.part);
+        let part_index = plan.part().expect("an articulated clip");
+        let part = &plan.kitchen.parts[part_index];
+        assert_eq!(Some(part.kind), skill.part_kind());
+        let q_at = |frame: u64| plan.frames[(frame - 1) as usize].state.position(part_index);
         let (start, stop) = (q_at(plan.start_frame), q_at(plan.stop_frame));
         let travel = if skill.opens() {
             stop - start
@@ -176,7 +178,7 @@ fn skills_move_their_part_the_right_way() {
         assert_eq!(last.contact, CONTACT_FURNITURE);
         if part.kind == zm_world::scene::PartKind::Drawer {
             // A drawer slides along its axis without turning.
-            let turn = first.state.position(plan.part) - last.state.position(plan.part);
+            let turn = first.state.position(part_index) - last.state.position(part_index);
             let moved =
                 part.part_pose(stop).translation.vector - part.part_pose(start).translation.vector;
             assert!((moved - part.joint.axis.into_inner() * -turn).norm() < 1e-9);

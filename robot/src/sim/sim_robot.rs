@@ -72,6 +72,10 @@ impl SimConfig {
 pub enum SimError {
     #[error("the kitchen has no {0:?} for skill {1}")]
     NoPart(PartKind, SynthSkill),
+    #[error(
+        "the sim does not stage the object skill {0} yet: it stages slide_opening, slide_closing, hinge_opening and hinge_closing (the generator films all nine)"
+    )]
+    NotStaged(SynthSkill),
     #[error("no reachable robot placement found in {0} tries")]
     NoPlacement(usize),
     #[error("scripted grasp failed: {0}")]
@@ -103,7 +107,10 @@ impl SimRobot {
     pub fn new(config: SimConfig, seed: u64) -> Result<SimRobot, SimError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let kitchen = Kitchen::random(&mut rng, &config.kitchen);
-        let kind = config.skill.part_kind();
+        let kind = config
+            .skill
+            .part_kind()
+            .ok_or(SimError::NotStaged(config.skill))?;
         let part = *kitchen
             .parts_of_kind(kind)
             .choose(&mut rng)

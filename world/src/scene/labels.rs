@@ -8,6 +8,8 @@ pub const ROOM: u16 = 1;
 pub const FURNITURE: u16 = 2;
 /// Loose objects on the counter.
 pub const OBJECT: u16 = 3;
+/// The free object a skill moves (the one held).
+pub const HELD: u16 = 4;
 /// The synthetic human hand and forearm.
 pub const HAND: u16 = 10;
 /// A robot arm or gripper.
@@ -32,6 +34,7 @@ pub enum LabelKind {
     Room,
     Furniture,
     Object,
+    Held,
     Hand,
     Robot,
     Part(usize),
@@ -45,6 +48,7 @@ pub fn decode(label: u16) -> LabelKind {
         ROOM => LabelKind::Room,
         FURNITURE => LabelKind::Furniture,
         OBJECT => LabelKind::Object,
+        HELD => LabelKind::Held,
         HAND => LabelKind::Hand,
         ROBOT => LabelKind::Robot,
         l if l >= PART_BASE => {
