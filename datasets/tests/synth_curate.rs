@@ -125,16 +125,38 @@ fn curate_one(raw: &Path, out: &Path, skill: Skill, options: &CurateOptions) {
 
 #[test]
 fn curation_recovers_scale_and_camera_frame_chunks() {
+    recovers_truth(&[SynthSkill::SlideOpening, SynthSkill::HingeOpening], 7);
+}
+
+/// Curation is skill-agnostic: clips of the object skills should come back as accurately. Not
+/// yet: the scale from the first moments of a grasp on a free object is up to 15 % off in some
+/// clips (cutting and placing), and the chunks with it.
+#[test]
+#[ignore = "the metric scale of object-skill clips is up to 15 % off (cutting, placing); run with --ignored"]
+fn curation_recovers_the_object_skills_too() {
+    recovers_truth(
+        &[
+            SynthSkill::Pouring,
+            SynthSkill::Picking,
+            SynthSkill::Placing,
+            SynthSkill::Cutting,
+            SynthSkill::Stirring,
+        ],
+        8,
+    );
+}
+
+fn recovers_truth(skills: &[SynthSkill], seed: u64) {
     let tmp = tempfile::tempdir().unwrap();
     let raw = tmp.path().join("raw");
     let truth = synth(
         &raw,
-        vec![SynthSkill::SlideOpening, SynthSkill::HingeOpening],
-        6,
-        7,
+        skills.to_vec(),
+        3 * skills.len(),
+        seed,
         exact_detector(),
     );
-    for skill in [Skill::SlideOpening, Skill::HingeOpening] {
+    for skill in skills.iter().map(|&s| Skill::from(s)) {
         let out = tmp.path().join(skill.name());
         curate_one(&raw, &out, skill, &CurateOptions::default());
         let e = compare(&out, &truth);
