@@ -143,6 +143,7 @@ fn dense_product_into(a: &[f32], rhs: &PackedRhs, c: &mut [f32]) {
 }
 
 /// The `cols × rows` transpose of a dense `rows × cols` matrix.
+#[cfg(feature = "autodiff")]
 fn transposed(a: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut t = vec![0.0; a.len()];
     for (i, row) in a.chunks_exact(cols).enumerate() {
@@ -276,6 +277,7 @@ fn softmax_row(w: &mut [f32], s: &[f32], bias: &[f32], scale: f32) {
 }
 
 /// Gradients of `q`, `k` and `v`, each `[B, L, D]`, from the output gradient `dy [B, Lq, D]`.
+#[cfg(feature = "autodiff")]
 fn backward(x: &Inputs, weights: &[f32], dy: &[f32], keep: f64, seed: u64) -> [Vec<f32>; 3] {
     let dims = x.dims;
     let Dims {

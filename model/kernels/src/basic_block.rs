@@ -15,7 +15,7 @@ use burn::backend::{DType, Flex, backend_extension};
 use burn::tensor::Tensor;
 use zm_conv::{Geometry, Nhwc, recycle};
 
-use crate::channels_last::{NhwcInput, channels_last_tensor, contiguous_f32, nhwc_of, release};
+use crate::channels_last::{NhwcInput, channels_last_tensor, nhwc_of, release};
 use crate::conv::conv_of;
 
 /// One residual block on the project's kernels; see the module docs.
@@ -207,7 +207,7 @@ mod backward {
     };
 
     use super::*;
-    use crate::channels_last::f32_tensor;
+    use crate::channels_last::{contiguous_f32, f32_tensor};
 
     impl<C: CheckpointStrategy> ResidualBlockOps for Autodiff<Flex, C> {
         fn zm_basic_block(

@@ -46,6 +46,7 @@ pub fn bias_relu_dropout(h: Tensor<2>, bias: Tensor<1>, keep: f64, seed: u64) ->
 const ACCEPTED: &str = "zm_bias_relu_dropout takes [rows, n] f32 values and an [n] bias";
 
 /// Rows per block of the bias gradient's partial sums.
+#[cfg(feature = "autodiff")]
 const ROWS: usize = 16;
 
 /// The forward pass over `h` (`rows × bias.len()`).
@@ -73,6 +74,7 @@ fn activate(h: &[f32], bias: &[f32], keep: f64, seed: u64) -> Vec<f32> {
 }
 
 /// `(dh, dbias)` from the output and its gradient.
+#[cfg(feature = "autodiff")]
 fn activate_grad(out: &[f32], d_out: &[f32], n: usize, keep: f64) -> (Vec<f32>, Vec<f32>) {
     let scale = (1.0 / keep) as f32;
     let mut dh = vec![0.0; out.len()];

@@ -13,7 +13,6 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Flex, backend_extension};
 use burn::tensor::{DType, Tensor};
-use rayon::prelude::*;
 
 use crate::channels_last::{contiguous_f32, f32_tensor};
 
@@ -72,6 +71,7 @@ impl<'a> Strided<'a> {
     }
 
     /// The transpose of a dense row-major matrix with `cols` columns.
+    #[cfg(feature = "autodiff")]
     fn transposed(data: &'a [f32], cols: usize) -> Self {
         Self {
             data,
@@ -145,11 +145,14 @@ fn product(
 }
 
 /// Rows per block of the bias gradient's partial sums.
+#[cfg(feature = "autodiff")]
 const ROWS: usize = 64;
 
 /// The column sums of a dense `rows × n` matrix, per block of rows and then the blocks in
 /// order, so that the sum does not depend on the number of threads.
+#[cfg(feature = "autodiff")]
 fn column_sums(values: &[f32], n: usize) -> Vec<f32> {
+    use rayon::prelude::*;
     let partials: Vec<Vec<f32>> = values
         .par_chunks(ROWS * n)
         .map(|block| {

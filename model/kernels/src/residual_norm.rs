@@ -192,6 +192,7 @@ fn lane_sums_of(len: usize, f: impl Fn(usize) -> [f32; 2]) -> [f32; 2] {
 }
 
 /// Gradients of [`normalize`]'s inputs.
+#[cfg(feature = "autodiff")]
 struct NormalizeGrads {
     /// Of `x`; that of `branch` is this times the mask.
     dx: Vec<f32>,
@@ -201,6 +202,7 @@ struct NormalizeGrads {
 
 /// Through `y = x̂ ⊙ gamma + beta`: per row, `ds = (g − mean(g) − x̂·mean(g ⊙ x̂)) / σ` with
 /// `g = dy ⊙ gamma`.
+#[cfg(feature = "autodiff")]
 fn normalize_grad(dy: &[f32], x_hat: &[f32], inv_std: &[f32], gamma: &[f32]) -> NormalizeGrads {
     let d = gamma.len();
     let mut dx = vec![0.0; dy.len()];
