@@ -139,11 +139,7 @@ pub fn run_sim_episode(
     let goal = sim.goal_image().clone();
     let policy: Box<dyn ChunkPolicy> = match &episode.policy {
         PolicyChoice::Zero => Box::new(Decoded(ZeroMotionPolicy::default())),
-        PolicyChoice::Scripted => Box::new(Decoded(sim.scripted_policy(
-            sim.scripted_step(),
-            DEFAULT_CHUNK,
-            ActionRepr::default(),
-        ))),
+        PolicyChoice::Scripted => sim.oracle(DEFAULT_CHUNK, ActionRepr::default()),
         PolicyChoice::Trained(p) => Box::new(Arc::clone(p)),
         PolicyChoice::VrbLike(p) => Box::new(VrbLikePolicy::new(
             Arc::clone(p),
@@ -162,6 +158,7 @@ pub fn run_sim_episode(
         selection: episode.selection,
         max_queries: episode.max_queries,
         steps_per_query: episode.steps_per_query,
+        release_at_end: episode.skill.releases(),
         ..ExecutorConfig::default()
     };
     let task = episode.skill.name().to_string();
@@ -193,8 +190,8 @@ fn failed(stage: Stage, reason: String) -> EpisodeReport {
     EpisodeReport::empty(Outcome::Failure { stage, reason })
 }
 
-/// A failure whose contact point missed the task's handle is the affordance's failure, whatever
-/// stage it surfaced in.
+/// A failure whose contact point missed the task's handle (or object's graspable part) is the
+/// affordance's failure, whatever stage it surfaced in.
 fn attribute(report: &EpisodeReport, handle_at_start: &Point3<f64>) -> Outcome {
     match &report.outcome {
         Outcome::Failure { stage, reason } if *stage != Stage::Affordance => {
@@ -204,7 +201,9 @@ fn attribute(report: &EpisodeReport, handle_at_start: &Point3<f64>) -> Outcome {
             if missed {
                 Outcome::Failure {
                     stage: Stage::Affordance,
-                    reason: format!("contact point off the task's handle (then: {reason})"),
+                    reason: format!(
+                        "contact point off the task's handle or object (then: {reason})"
+                    ),
                 }
             } else {
                 report.outcome.clone()
@@ -281,8 +280,7 @@ pub fn evaluate(
         let (report, sim, trial_seed_used) =
             run_sim_episode(episode, trial_seed(seed, trial), &mut log)
                 .map_err(|source| EvalError::Setup { trial, source })?;
-        let handle = sim_handle_at_start(&sim);
-        let outcome = attribute(&report, &handle);
+        let outcome = attribute(&report, &sim.target_in_camera(true));
         let mut meta = BTreeMap::new();
         meta.insert("task".into(), episode.skill.name().to_string());
         meta.insert("checkpoint".into(), episode.policy.checkpoint());
@@ -301,12 +299,6 @@ pub fn evaluate(
         });
     }
     Ok(summarize(episode, seed, results))
-}
-
-fn sim_handle_at_start(sim: &SimRobot) -> Point3<f64> {
-    let task = sim.task();
-    let handle = sim.part().handle_pose(task.q_start).translation.vector;
-    sim.placement().t_cw * Point3::from(handle)
 }
 
 fn summarize(episode: &SimEpisode, seed: u64, results: Vec<TrialResult>) -> EvalReport {

@@ -137,7 +137,15 @@ pub struct ExecutorConfig {
     pub max_substeps: usize,
     /// Step length of the approach moves, metres (radians: 2.5× this).
     pub approach_step: f64,
+    /// End by opening the gripper (placing): ZeroMimic learns no release, so the executor lets
+    /// go once the policy predicts no more motion (a chunk within [`STILL_TRANSLATION`] and
+    /// [`STILL_ROTATION`] of the current pose), or after the last query.
+    pub release_at_end: bool,
 }
+
+/// A chunk that stays this close to the current pose (m, rad) says the motion is over.
+pub const STILL_TRANSLATION: f64 = 0.005;
+pub const STILL_ROTATION: f64 = 0.05;
 
 impl Default for ExecutorConfig {
     fn default() -> Self {
@@ -150,6 +158,7 @@ impl Default for ExecutorConfig {
             steps_per_query: None,
             max_substeps: 3,
             approach_step: 0.01,
+            release_at_end: false,
         }
     }
 }
@@ -409,15 +418,33 @@ impl<'a> Executor<'a> {
             self.log.event(
                 t,
                 Level::Warning,
-                "grasp: holding something other than the task's handle",
+                "grasp: not holding the task's handle or object by its graspable part",
             );
             return stop(
                 Stage::Grasp,
-                "holding something other than the task's handle".into(),
+                "not holding the task's handle or object by its graspable part".into(),
             );
         }
         self.log.event(t, Level::Info, "grasp: holding");
         Ok(Ok(()))
+    }
+
+    /// Lets go and judges the result.
+    fn release(&mut self) -> Result<Result<Outcome, Stop>, ExecError> {
+        self.robot.gripper(GripperCommand::Open)?;
+        let t = self.robot.state()?.time_ns;
+        self.log.event(t, Level::Info, "released");
+        Ok(match self.robot.task_progress() {
+            Some(p) if p.success => Ok(Outcome::Success),
+            Some(p) => Err(Stop {
+                stage: Stage::PostGrasp,
+                reason: format!(
+                    "let go short of the goal ({:.0} % of the way)",
+                    100.0 * p.fraction
+                ),
+            }),
+            None => Ok(Outcome::Completed),
+        })
     }
 
     fn post_grasp(
@@ -436,6 +463,14 @@ impl<'a> Executor<'a> {
             };
             self.report.queries += 1;
             self.log.predicted(state.time_ns, &chunk);
+            let still = chunk.iter().all(|p| {
+                (p.translation.vector - pose_in_camera.translation.vector).norm()
+                    <= STILL_TRANSLATION
+                    && p.rotation.angle_to(&pose_in_camera.rotation) <= STILL_ROTATION
+            });
+            if self.config.release_at_end && still {
+                return self.release();
+            }
             let n = self.config.steps_per_query.unwrap_or(chunk.len());
             for predicted in chunk.iter().take(n) {
                 let target = self.retarget.tcp_target(predicted);
@@ -451,11 +486,14 @@ impl<'a> Executor<'a> {
                     if !progress.holding_target {
                         return stop(
                             Stage::PostGrasp,
-                            "the handle slipped out of the gripper".into(),
+                            "the handle or object slipped out of the gripper".into(),
                         );
                     }
                 }
             }
+        }
+        if self.config.release_at_end {
+            return self.release();
         }
         match self.robot.task_progress() {
             Some(p) => stop(

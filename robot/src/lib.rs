@@ -4,10 +4,12 @@
 //! - [`frames`]: the camera calibration (`T_bc`, intrinsics) and wrist↔TCP retargeting.
 //! - [`safety`]: workspace, per-step, joint and velocity limits; refusals, never clipping.
 //! - [`robot`]: the [`robot::Robot`] trait and its observations.
-//! - [`sim`]: [`sim::SimRobot`] in a randomized articulated kitchen.
+//! - [`sim`]: [`sim::SimRobot`] in a randomized kitchen: its drawers and doors, or a free object
+//!   staged on its counter.
 //! - [`grasp`]: affordances, grasp sources (GraspGroup import, antipodal sampler), selection,
 //!   the straight collision-checked approach.
-//! - [`policy`]: the [`policy::ChunkPolicy`] interface and the zero / scripted policies.
+//! - [`policy`]: the [`policy::ChunkPolicy`] interface and the zero / scripted policies;
+//!   [`path_policy`]: the scripted oracle of the object skills.
 //! - [`vrb_like`]: the paper's VRB-like 2-D baseline (random end depth, fixed orientation).
 //! - [`trained_policy`]: a `zm-train` or LeRobot checkpoint as a [`policy::ChunkPolicy`].
 //! - [`executor`]: the grasp phase and the post-grasp loop.
@@ -23,6 +25,7 @@ pub mod grasp;
 pub mod gripper;
 pub mod kinematics;
 pub mod log;
+pub mod path_policy;
 pub mod policy;
 pub mod robot;
 pub mod safety;

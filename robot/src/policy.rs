@@ -57,6 +57,8 @@ impl<P: ChunkPolicy + ?Sized> ChunkPolicy for std::sync::Arc<P> {
 /// A policy predicting encoded actions relative to the current pose.
 pub trait ActionPolicy {
     fn name(&self) -> &str;
+    /// Forget any state carried between queries.
+    fn reset(&self) {}
     fn repr(&self) -> ActionRepr;
     fn predict_actions(
         &self,
@@ -73,6 +75,10 @@ pub struct Decoded<P>(pub P);
 impl<P: ActionPolicy> ChunkPolicy for Decoded<P> {
     fn name(&self) -> &str {
         self.0.name()
+    }
+
+    fn reset(&self) {
+        self.0.reset()
     }
 
     fn predict(

@@ -73,8 +73,9 @@ pub struct CameraFrame {
 /// How far the simulated task has come (only a simulator knows).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TaskProgress {
-    /// The articulated joint's position now (m or rad).
-    pub joint_position: f64,
+    /// The task's measure now: the articulated joint's position (m or rad), or the object
+    /// skill's criterion measure (see `sim::object_task`).
+    pub measure: f64,
     /// 0 at the start, 1 at the goal.
     pub fraction: f64,
     pub success: bool,

@@ -15,7 +15,6 @@ use zm_robot::frames::Retargeting;
 use zm_robot::grasp::{AntipodalParams, AntipodalSampler, VrbJsonAffordance};
 use zm_robot::kinematics::ArmModel;
 use zm_robot::log::EpisodeLog;
-use zm_robot::policy::Decoded;
 use zm_robot::robot::{Robot, RobotError};
 use zm_robot::safety::{SafetyGuard, SafetyLimits};
 use zm_robot::sim::{SimConfig, SimRobot};
@@ -47,11 +46,10 @@ fn a_whole_episode_runs_through_the_bridge() {
     for seed in 0..6u64 {
         let sim = SimRobot::new(sim_config.clone(), seed).expect("sim");
         let calibration = sim.calibration();
-        let policy =
-            Decoded(sim.scripted_policy(sim.scripted_step(), DEFAULT_CHUNK, ActionRepr::default()));
+        let policy = sim.oracle(DEFAULT_CHUNK, ActionRepr::default());
         let goal = sim.goal_image().clone();
         // What an offline affordance model would have written: the handle's pixel.
-        let handle = sim.target_handle_in_camera();
+        let handle = sim.target_in_camera(false);
         let px = calibration.intrinsics.project(&handle).unwrap();
         let vrb = VrbJsonAffordance::from_json_str(
             &format!(
@@ -97,7 +95,7 @@ fn a_whole_episode_runs_through_the_bridge() {
             "open drawer",
             &vrb,
             &AntipodalSampler::new(gripper, AntipodalParams::default()),
-            &policy,
+            policy.as_ref(),
             &goal,
         )
         .expect("no bridge error");
@@ -262,7 +260,7 @@ fn the_cli_runs_an_episode_over_the_bridge_and_logs_it() {
     std::fs::write(&calib, calibration.to_json()).unwrap();
     let px = calibration
         .intrinsics
-        .project(&sim.target_handle_in_camera())
+        .project(&sim.target_in_camera(false))
         .unwrap();
     let vrb = dir.path().join("vrb.json");
     std::fs::write(

@@ -5,5 +5,6 @@ mod bridge;
 mod episode_log;
 mod eval;
 mod ik_roundtrip;
+mod object_skills;
 mod safety_fuzz;
 mod sample_files;

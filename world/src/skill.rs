@@ -105,6 +105,11 @@ impl SynthSkill {
         }
     }
 
+    /// Whether the skill ends by letting go of what it holds (placing).
+    pub fn releases(self) -> bool {
+        self == SynthSkill::Placing
+    }
+
     /// Whether the part ends more open than it starts (articulated skills).
     pub fn opens(self) -> bool {
         matches!(self, SynthSkill::SlideOpening | SynthSkill::HingeOpening)

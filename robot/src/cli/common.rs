@@ -13,7 +13,7 @@ use zm_robot::trained_policy::TrainedPolicy;
 pub enum PolicyArg {
     /// Hold the pose (the baseline a trained policy must beat).
     Zero,
-    /// Follow the part's true joint (sim oracle).
+    /// Follow the part's true joint or the object's staged path (sim oracle).
     Scripted,
     /// The checkpoint's own prediction (the default with --checkpoint).
     Trained,
@@ -50,7 +50,7 @@ pub struct Common {
     /// The post-grasp policy (default: trained with --checkpoint, zero without).
     #[arg(long, value_enum)]
     pub policy: Option<PolicyArg>,
-    /// Sim only: skip the grasp phase and start holding the handle with a nominal grasp
+    /// Sim only: skip the grasp phase and start holding the handle or object with a nominal grasp
     /// (the post-grasp comparisons "after a successful grasp").
     #[arg(long)]
     pub scripted_grasp: bool,

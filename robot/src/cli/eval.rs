@@ -13,7 +13,9 @@ use super::out;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
-    /// slide_opening, slide_closing, hinge_opening, hinge_closing (or "open drawer", ...).
+    /// One of the nine skills (slide_opening, slide_closing, hinge_opening, hinge_closing,
+    /// pouring, picking, placing, cutting, stirring) or a task text ("open drawer", "pour water
+    /// into the pot", ...).
     #[arg(long)]
     skill: String,
     #[arg(long, default_value_t = 10)]

@@ -211,6 +211,7 @@ fn run_bridge(
             selection: common.selection.mode(),
             max_queries: common.max_queries,
             steps_per_query: common.steps_per_query,
+            release_at_end: skill_from_task(task).is_ok_and(|s| s.releases()),
             ..ExecutorConfig::default()
         },
     );

@@ -18,7 +18,9 @@
 //!   region whose centroid lies nearest the image centre (the camera is aimed at the task's
 //!   part, as a person would frame it); the contact pixel is that region's pixel nearest its
 //!   centroid. It does not know which part is the task's: when the camera centres another
-//!   handle, it picks the wrong one.
+//!   handle, it picks the wrong one. In an object skill's scene the renderer labels the held
+//!   object's graspable part (a knife's handle, a cup's body, a bag's top band) as what an
+//!   affordance model finds for the task's noun, and the heuristic takes that region first.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -189,13 +191,19 @@ impl Affordance for HandleLabelAffordance {
             AffordanceError::NotFound("this camera has no label map (sim only)".into())
         })?;
         let mut regions: BTreeMap<u16, Vec<[u32; 2]>> = BTreeMap::new();
+        let mut graspable: Vec<[u32; 2]> = Vec::new();
         for y in 0..labels.height() {
             for x in 0..labels.width() {
                 let label = labels.get(x, y).unwrap_or(0);
-                if matches!(labels::decode(label), LabelKind::Handle(_)) {
-                    regions.entry(label).or_default().push([x, y]);
+                match labels::decode(label) {
+                    LabelKind::Handle(_) => regions.entry(label).or_default().push([x, y]),
+                    LabelKind::Graspable => graspable.push([x, y]),
+                    _ => {}
                 }
             }
+        }
+        if graspable.len() >= 3 {
+            regions = BTreeMap::from([(labels::GRASPABLE, graspable)]);
         }
         let centre = Point2::new(
             f64::from(labels.width()) / 2.0,

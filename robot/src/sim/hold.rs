@@ -6,9 +6,49 @@
 //! the hinge, pushing past a limit, twisting the handle) is resisted, measured and counted; past
 //! a slip distance the fingers lose the handle.
 
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 use zm_core::pose::Pose;
-use zm_world::scene::{ArticulatedPart, JointKind};
+use zm_world::scene::{ArticulatedPart, JointKind, Kitchen, KitchenState};
+
+use crate::gripper::GripperGeometry;
+
+/// The open jaws: where the TCP is, how wide open, how far they close.
+#[derive(Debug, Clone, Copy)]
+pub struct Jaws<'a> {
+    pub gripper: &'a GripperGeometry,
+    pub t_world_tcp: Pose,
+    pub width: f64,
+    pub min_width: f64,
+}
+
+/// The handle, if any, between the open fingers: a bar crossing the closing region, not lying
+/// along the closing axis, thin enough for the current opening. Its part and thickness.
+pub fn handle_between_fingers(
+    kitchen: &Kitchen,
+    state: &KitchenState,
+    jaws: &Jaws,
+) -> Option<(usize, f64)> {
+    let t_tcp_world = jaws.t_world_tcp.inverse();
+    let region = jaws.gripper.closing_region(jaws.width);
+    kitchen.parts.iter().enumerate().find_map(|(i, part)| {
+        let handle = part.handle;
+        let pose = t_tcp_world * part.handle_pose(state.position(i));
+        let along = pose.rotation * Vector3::x();
+        // Too thick to enter the open jaws, or thinner than the jaws can close on.
+        if along.y.abs() > 0.7
+            || handle.thickness + 0.002 > jaws.width
+            || handle.thickness < jaws.min_width
+        {
+            return None;
+        }
+        let half = handle.length / 2.0 - 2.0 * handle.thickness;
+        let crosses = (0..=10).any(|k| {
+            let x = -half + 2.0 * half * k as f64 / 10.0;
+            region.contains(&(pose * Point3::new(x, 0.0, 0.0)))
+        });
+        crosses.then_some((i, handle.thickness))
+    })
+}
 
 /// The gripper holds part `part`'s handle; `t_handle_tcp` is where it took hold.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,7 +110,7 @@ impl Hold {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Point3, Translation3, Unit, UnitQuaternion};
+    use nalgebra::{Translation3, Unit, UnitQuaternion};
     use zm_world::render::Mesh;
     use zm_world::scene::{Handle, Joint, PartKind};
 

@@ -152,7 +152,7 @@ fn reachable_grasp<R: Rng + ?Sized>(
 
 /// Placement is rejection sampling: a placement whose IK needs many restarts is cheaper to
 /// redraw than to solve.
-fn placement_ik() -> IkOptions {
+pub(super) fn placement_ik() -> IkOptions {
     IkOptions {
         restarts: 3,
         max_iterations: 200,
@@ -162,9 +162,9 @@ fn placement_ik() -> IkOptions {
 
 /// Planned configurations keep this far from the joint limits (radians), so the executor's
 /// small corrections never run into one.
-const COMFORT: f64 = 0.2;
+pub(super) const COMFORT: f64 = 0.2;
 
-fn comfortably_inside(arm: &ArmModel, q: &[f64], margin: f64) -> bool {
+pub(super) fn comfortably_inside(arm: &ArmModel, q: &[f64], margin: f64) -> bool {
     q.iter()
         .zip(&arm.joints)
         .all(|(v, j)| *v > j.lower + margin && *v < j.upper - margin)

@@ -1,11 +1,10 @@
 //! [`SimRobot`]: an arm that reaches every configuration it is sent (ideal tracking), a parallel
-//! gripper that takes hold of a handle between its fingers, and a camera rendering the kitchen
-//! with the gripper in it.
+//! gripper that takes hold of a handle or a free object between its fingers, and a camera
+//! rendering the kitchen with the gripper in it.
 
 use image::RgbImage;
 use nalgebra::Point3;
 use rand::SeedableRng;
-use rand::seq::IndexedRandom;
 use rand_chacha::ChaCha8Rng;
 use zm_core::action::ActionRepr;
 use zm_core::camera::Intrinsics;
@@ -13,20 +12,22 @@ use zm_core::pose::Pose;
 use zm_world::render::camera_effects;
 use zm_world::render::{self, Mesh};
 use zm_world::scene::{ArticulatedPart, Kitchen, KitchenConfig, KitchenState, PartKind};
-use zm_world::skill::SynthSkill;
+use zm_world::skill::{SkillTarget, SynthSkill};
 
-use super::hold::Hold;
-use super::placement::{Placement, random_placement};
+use super::hold::{Hold, Jaws, handle_between_fingers};
+use super::object_scene::{Closing, ObjectScene};
+use super::placement::Placement;
+use super::subject::{Subject, object_trial, part_trial};
 use super::task::SimTask;
 use crate::frames::Calibration;
 use crate::gripper::GripperGeometry;
 use crate::kinematics::{ArmModel, IkOptions};
-use crate::policy::ScriptedPolicy;
+use crate::path_policy::PathPolicy;
+use crate::policy::{ChunkPolicy, Decoded, ScriptedPolicy};
 use crate::robot::{
     CameraFrame, DepthImage, GripperCommand, GripperState, Robot, RobotError, RobotState,
     TaskProgress,
 };
-use crate::safety::SafetyLimits;
 
 /// Knobs of a simulated trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,9 +74,9 @@ pub enum SimError {
     #[error("the kitchen has no {0:?} for skill {1}")]
     NoPart(PartKind, SynthSkill),
     #[error(
-        "the sim does not stage the object skill {0} yet: it stages slide_opening, slide_closing, hinge_opening and hinge_closing (the generator films all nine)"
+        "no staging of {0} in {1} draws gave an object this arm's gripper can take (its opening range is too narrow or too wide for the skill's objects)"
     )]
-    NotStaged(SynthSkill),
+    NothingToGrasp(SynthSkill, usize),
     #[error("no reachable robot placement found in {0} tries")]
     NoPlacement(usize),
     #[error("scripted grasp failed: {0}")]
@@ -88,13 +89,12 @@ pub struct SimRobot {
     config: SimConfig,
     kitchen: Kitchen,
     state: KitchenState,
-    task: SimTask,
+    subject: Subject,
     placement: Placement,
     intrinsics: Intrinsics,
     q: Vec<f64>,
     gripper_width: f64,
     gripper_closed: bool,
-    hold: Option<Hold>,
     time_ns: u64,
     stopped: Option<String>,
     resisted_steps: usize,
@@ -103,45 +103,19 @@ pub struct SimRobot {
 }
 
 impl SimRobot {
-    /// A new trial: kitchen, part, task, placement, all drawn from `seed`.
+    /// A new trial: kitchen, the part or object and its task, placement, all drawn from
+    /// `seed`.
     pub fn new(config: SimConfig, seed: u64) -> Result<SimRobot, SimError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let kitchen = Kitchen::random(&mut rng, &config.kitchen);
-        let kind = config
-            .skill
-            .part_kind()
-            .ok_or(SimError::NotStaged(config.skill))?;
-        let part = *kitchen
-            .parts_of_kind(kind)
-            .choose(&mut rng)
-            .ok_or(SimError::NoPart(kind, config.skill))?;
-        let the_part = &kitchen.parts[part];
-        let task = SimTask::random(
-            &mut rng,
-            config.skill,
-            part,
-            kind,
-            &the_part.joint,
-            config.success_fraction,
-        );
-        let limits = SafetyLimits::for_arm(&config.arm);
-        let placement = random_placement(
-            &mut rng,
-            the_part,
-            &task,
-            &config.arm,
-            &limits,
-            config.placement_tries,
-        )
-        .ok_or(SimError::NoPlacement(config.placement_tries))?;
+        let (subject, placement, state, goal_scene) = match config.skill.target() {
+            SkillTarget::Part(kind) => part_trial(&mut rng, &kitchen, kind, &config)?,
+            SkillTarget::Object(skill) => object_trial(&mut rng, &kitchen, skill, &config)?,
+        };
         let intrinsics = Intrinsics::pinhole(456, 256, 250.0, 249.3, 228.0, 128.0)
             .resized(config.image_size[0], config.image_size[1]);
-        let mut state = kitchen.rest_state();
-        state.set(part, task.q_start);
-        let mut goal_state = state.clone();
-        goal_state.set(part, task.q_goal);
         let mut goal_image = render::render(
-            &[&kitchen.mesh(&goal_state)],
+            &[&goal_scene],
             &kitchen.lighting,
             &intrinsics,
             &placement.t_cw,
@@ -154,11 +128,10 @@ impl SimRobot {
             config,
             kitchen,
             state,
-            task,
+            subject,
             placement,
             intrinsics,
             gripper_closed: false,
-            hold: None,
             time_ns: 0,
             stopped: None,
             resisted_steps: 0,
@@ -175,16 +148,29 @@ impl SimRobot {
         &self.config.arm
     }
 
-    pub fn task(&self) -> &SimTask {
-        &self.task
+    /// The part task, for an articulated skill.
+    pub fn task(&self) -> Option<&SimTask> {
+        match &self.subject {
+            Subject::Part { task, .. } => Some(task),
+            Subject::Object { .. } => None,
+        }
+    }
+
+    /// The staged object skill, for an object skill.
+    pub fn object_scene(&self) -> Option<&ObjectScene> {
+        match &self.subject {
+            Subject::Object { scene, .. } => Some(scene),
+            Subject::Part { .. } => None,
+        }
     }
 
     pub fn kitchen(&self) -> &Kitchen {
         &self.kitchen
     }
 
-    pub fn part(&self) -> &ArticulatedPart {
-        &self.kitchen.parts[self.task.part]
+    /// The task's part, for an articulated skill.
+    pub fn part(&self) -> Option<&ArticulatedPart> {
+        self.task().map(|t| &self.kitchen.parts[t.part])
     }
 
     pub fn placement(&self) -> &Placement {
@@ -204,53 +190,94 @@ impl SimRobot {
         &self.goal_image
     }
 
-    /// The target handle's centre in the camera frame now (ground truth, for evaluation).
-    pub fn target_handle_in_camera(&self) -> Point3<f64> {
-        let q = self.state.position(self.task.part);
-        let h = self.part().handle_pose(q);
-        self.placement.t_cw * Point3::from(h.translation.vector)
+    /// Where the task's handle, or the held object's graspable part, is in the camera frame:
+    /// now, or at the trial's start (ground truth, for evaluation).
+    pub fn target_in_camera(&self, at_start: bool) -> Point3<f64> {
+        let world = match &self.subject {
+            Subject::Part { task, .. } => {
+                let q = if at_start {
+                    task.q_start
+                } else {
+                    self.state.position(task.part)
+                };
+                Point3::from(
+                    self.kitchen.parts[task.part]
+                        .handle_pose(q)
+                        .translation
+                        .vector,
+                )
+            }
+            Subject::Object { scene, .. } => {
+                let pose = if at_start {
+                    scene.stage.held.pose
+                } else {
+                    scene.pose
+                };
+                pose * scene.grasp_point()
+            }
+        };
+        self.placement.t_cw * world
     }
 
     /// A scripted successful grasp: the arm jumps to the placement's nominal grasp of the
-    /// task's handle and closes the gripper on it (for post-grasp-only evaluation).
+    /// task's handle or object and closes the gripper on it (for post-grasp-only evaluation).
     pub fn scripted_grasp(&mut self) -> Result<(), SimError> {
         self.q = self.placement.grasp_q.clone();
         self.gripper_width = self.config.gripper.max_width;
         self.gripper_closed = false;
-        self.hold = None;
+        if let Subject::Part { hold, .. } = &mut self.subject {
+            *hold = None;
+        }
         self.gripper(GripperCommand::Close)
             .map_err(|e| SimError::ScriptedGrasp(e.to_string()))?;
-        match self.hold {
-            Some(h) if h.part == self.task.part => Ok(()),
-            _ => Err(SimError::ScriptedGrasp(
-                "the nominal grasp does not close on the task's handle".into(),
-            )),
+        if self.holding_target() {
+            Ok(())
+        } else {
+            Err(SimError::ScriptedGrasp(
+                "the nominal grasp does not close on the task's handle or object".into(),
+            ))
+        }
+    }
+
+    /// Whether the gripper holds the task's handle or object.
+    pub fn holding_target(&self) -> bool {
+        match &self.subject {
+            Subject::Part { task, hold } => hold.is_some_and(|h| h.part == task.part),
+            Subject::Object { scene, .. } => scene.hold().is_some(),
         }
     }
 
     /// Which part the gripper holds, if any.
     pub fn held_part(&self) -> Option<usize> {
-        self.hold.map(|h| h.part)
-    }
-
-    /// The oracle policy for this trial's part.
-    pub fn scripted_policy(&self, step: f64, chunk: usize, repr: ActionRepr) -> ScriptedPolicy {
-        ScriptedPolicy {
-            joint: self.part().joint,
-            t_cw: self.placement.t_cw,
-            direction: self.task.direction(),
-            step,
-            chunk,
-            repr,
+        match &self.subject {
+            Subject::Part { hold, .. } => hold.map(|h| h.part),
+            Subject::Object { .. } => None,
         }
     }
 
-    /// A joint step per chunk step that a scripted policy can follow within the default
-    /// safety limits: 1.5 cm for drawers, 0.04 rad for doors.
-    pub fn scripted_step(&self) -> f64 {
-        match self.part().kind {
-            PartKind::Drawer => 0.015,
-            PartKind::Door => 0.04,
+    /// The oracle policy for this trial: the part's true joint, or the object's staged path.
+    pub fn oracle(&self, chunk: usize, repr: ActionRepr) -> Box<dyn ChunkPolicy + Send + Sync> {
+        match &self.subject {
+            Subject::Part { task, .. } => {
+                let part = &self.kitchen.parts[task.part];
+                Box::new(Decoded(ScriptedPolicy {
+                    joint: part.joint,
+                    t_cw: self.placement.t_cw,
+                    direction: task.direction(),
+                    step: scripted_step(part.kind),
+                    chunk,
+                    repr,
+                }))
+            }
+            Subject::Object { scene, .. } => {
+                let stage = scene.stage.clone();
+                Box::new(Decoded(PathPolicy::new(
+                    move |s| stage.held_pose_at(s),
+                    self.placement.t_cw,
+                    chunk,
+                    repr,
+                )))
+            }
         }
     }
 
@@ -289,19 +316,61 @@ impl SimRobot {
         self.time_ns += (duration_s.max(0.0) * 1e9) as u64;
     }
 
-    /// Applies a reached configuration to the held part: the part follows, the arm ends where
-    /// the handle holds it.
-    fn drag_held_part(&mut self, q_commanded: Vec<f64>) {
-        let Some(hold) = self.hold else {
-            self.q = q_commanded;
+    /// Applies a reached configuration to what the gripper holds.
+    fn move_held(&mut self, q_commanded: Vec<f64>) {
+        match &self.subject {
+            Subject::Part {
+                hold: Some(hold), ..
+            } => {
+                let hold = *hold;
+                self.drag_held_part(hold, q_commanded);
+            }
+            Subject::Part { hold: None, .. } => self.q = q_commanded,
+            Subject::Object { .. } => self.carry_held_object(q_commanded),
+        }
+    }
+
+    /// The held object moves rigidly with the gripper, unless that would push it into the
+    /// counter: then the motion is resisted and not carried out.
+    fn carry_held_object(&mut self, q_commanded: Vec<f64>) {
+        let commanded = self.placement.t_wb * self.config.arm.tcp_pose(&q_commanded);
+        let Subject::Object {
+            scene,
+            judge,
+            progress,
+        } = &mut self.subject
+        else {
             return;
         };
+        if scene.hold().is_none() {
+            self.q = q_commanded;
+            return;
+        }
+        match scene.carried_to(&commanded) {
+            Some(pose) => {
+                scene.move_to(pose);
+                self.q = q_commanded;
+            }
+            None => self.resisted_steps += 1,
+        }
+        *progress = judge.observe(scene);
+    }
+
+    fn set_part_hold(&mut self, new: Option<Hold>) {
+        if let Subject::Part { hold, .. } = &mut self.subject {
+            *hold = new;
+        }
+    }
+
+    /// Applies a reached configuration to the held part: the part follows, the arm ends where
+    /// the handle holds it.
+    fn drag_held_part(&mut self, hold: Hold, q_commanded: Vec<f64>) {
         let commanded = self.placement.t_wb * self.config.arm.tcp_pose(&q_commanded);
         let part = &self.kitchen.parts[hold.part];
         let follow = hold.follow(part, self.state.position(hold.part), &commanded);
         if follow.resisted_translation > self.config.slip_distance {
             // Pulled too hard against the joint: the fingers slide off the handle.
-            self.hold = None;
+            self.set_part_hold(None);
             self.slips += 1;
             self.gripper_width = self.config.arm.gripper_width[0];
             self.q = q_commanded;
@@ -324,44 +393,69 @@ impl SimRobot {
         {
             Ok(solution) => self.q = solution.q,
             Err(_) => {
-                self.hold = None;
+                self.set_part_hold(None);
                 self.slips += 1;
                 self.q = q_commanded;
             }
         }
     }
 
-    /// The handle, if any, between the open fingers: a bar crossing the closing region, not
-    /// lying along the closing axis, thin enough for the current opening.
-    fn handle_between_fingers(&self) -> Option<(usize, f64)> {
-        let t_tcp_world = self.t_world_tcp().inverse();
-        let g = &self.config.gripper;
-        let region = g.closing_region(self.gripper_width);
-        self.kitchen.parts.iter().enumerate().find_map(|(i, part)| {
-            let handle = part.handle;
-            let pose = t_tcp_world * part.handle_pose(self.state.position(i));
-            let along = pose.rotation * nalgebra::Vector3::x();
-            // Too thick to enter the open jaws, or thinner than the jaws can close on.
-            let min_width = self.config.arm.gripper_width[0];
-            if along.y.abs() > 0.7
-                || handle.thickness + 0.002 > self.gripper_width
-                || handle.thickness < min_width
-            {
-                return None;
+    /// Closes on the handle between the fingers, if any; the opening the jaws stop at.
+    fn close_on_handle(&mut self) -> f64 {
+        let jaws = Jaws {
+            gripper: &self.config.gripper,
+            t_world_tcp: self.t_world_tcp(),
+            width: self.gripper_width,
+            min_width: self.config.arm.gripper_width[0],
+        };
+        match handle_between_fingers(&self.kitchen, &self.state, &jaws) {
+            Some((part, thickness)) => {
+                let handle = self.kitchen.parts[part].handle_pose(self.state.position(part));
+                let t_world_tcp = self.t_world_tcp();
+                self.set_part_hold(Some(Hold {
+                    part,
+                    t_handle_tcp: handle.inverse() * t_world_tcp,
+                }));
+                thickness
             }
-            let half = handle.length / 2.0 - 2.0 * handle.thickness;
-            let crosses = (0..=10).any(|k| {
-                let x = -half + 2.0 * half * k as f64 / 10.0;
-                region.contains(&(pose * Point3::new(x, 0.0, 0.0)))
-            });
-            crosses.then_some((i, handle.thickness))
-        })
+            None => self.config.arm.gripper_width[0],
+        }
+    }
+
+    /// Closes on the free object; the opening the jaws stop at. Taken off its graspable part,
+    /// the object slips out: the jaws stop on it but hold nothing.
+    fn close_on_object(&mut self) -> f64 {
+        let t_world_tcp = self.t_world_tcp();
+        let (gripper, width, min) = (
+            self.config.gripper,
+            self.gripper_width,
+            self.config.arm.gripper_width[0],
+        );
+        let Subject::Object { scene, .. } = &mut self.subject else {
+            return min;
+        };
+        match scene.closing(&gripper, &t_world_tcp, width) {
+            Closing::Held { width: across } if across >= min && across <= width => {
+                scene.take(&t_world_tcp);
+                across
+            }
+            Closing::Held { width: across } | Closing::OffGraspable { width: across }
+                if across >= min && across <= width =>
+            {
+                self.slips += 1;
+                across
+            }
+            _ => min,
+        }
     }
 
     fn scene_meshes(&self, with_gripper: bool) -> (Mesh, Mesh) {
         let mut parts = Mesh::new();
         for (i, part) in self.kitchen.parts.iter().enumerate() {
             parts.append(&part.mesh_at(self.state.position(i)));
+        }
+        if let Subject::Object { scene, .. } = &self.subject {
+            parts.append(&scene.mesh());
         }
         let gripper = if with_gripper {
             self.config
@@ -397,7 +491,7 @@ impl Robot for SimRobot {
                 "joint command outside the joint limits".into(),
             ));
         }
-        self.drag_held_part(q.to_vec());
+        self.move_held(q.to_vec());
         self.advance_clock(duration_s);
         Ok(self.robot_state())
     }
@@ -417,24 +511,26 @@ impl Robot for SimRobot {
         self.ensure_running()?;
         match command {
             GripperCommand::Open => {
-                self.hold = None;
                 self.gripper_closed = false;
                 self.gripper_width = self.config.gripper.max_width;
+                match &mut self.subject {
+                    Subject::Part { hold, .. } => *hold = None,
+                    Subject::Object {
+                        scene,
+                        judge,
+                        progress,
+                    } => {
+                        scene.let_go();
+                        *progress = judge.observe(scene);
+                    }
+                }
             }
             GripperCommand::Close => {
                 self.gripper_closed = true;
-                match self.handle_between_fingers() {
-                    Some((part, thickness)) => {
-                        let handle =
-                            self.kitchen.parts[part].handle_pose(self.state.position(part));
-                        self.hold = Some(Hold {
-                            part,
-                            t_handle_tcp: handle.inverse() * self.t_world_tcp(),
-                        });
-                        self.gripper_width = thickness;
-                    }
-                    None => self.gripper_width = self.config.arm.gripper_width[0],
-                }
+                self.gripper_width = match &self.subject {
+                    Subject::Part { .. } => self.close_on_handle(),
+                    Subject::Object { .. } => self.close_on_object(),
+                };
             }
         }
         self.advance_clock(0.5);
@@ -467,73 +563,33 @@ impl Robot for SimRobot {
     }
 
     fn task_progress(&mut self) -> Option<TaskProgress> {
-        let q = self.state.position(self.task.part);
+        let (measure, fraction, success) = match &self.subject {
+            Subject::Part { task, .. } => {
+                let q = self.state.position(task.part);
+                (q, task.fraction(q), task.succeeded(q))
+            }
+            Subject::Object { progress, .. } => {
+                (progress.measure, progress.fraction, progress.success)
+            }
+        };
         Some(TaskProgress {
-            joint_position: q,
-            fraction: self.task.fraction(q),
-            success: self.task.succeeded(q),
-            holding_target: self.hold.is_some_and(|h| h.part == self.task.part),
+            measure,
+            fraction,
+            success,
+            holding_target: self.holding_target(),
             resisted_steps: self.resisted_steps,
         })
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::Translation3;
-
-    fn small(skill: SynthSkill) -> SimConfig {
-        SimConfig {
-            image_size: [96, 54],
-            ..SimConfig::new(skill, ArmModel::franka_panda())
-        }
-    }
-
-    #[test]
-    fn same_seed_same_trial_and_the_handle_is_in_view() {
-        let a = SimRobot::new(small(SynthSkill::SlideOpening), 3).unwrap();
-        let b = SimRobot::new(small(SynthSkill::SlideOpening), 3).unwrap();
-        assert_eq!(a.placement(), b.placement());
-        let h = a.target_handle_in_camera();
-        let px = a.calibration().intrinsics.project(&h).expect("in front");
-        assert!(a.calibration().intrinsics.contains(&px), "{px}");
-    }
-
-    #[test]
-    fn a_closed_gripper_on_the_handle_drags_the_drawer_open() {
-        let mut sim = SimRobot::new(small(SynthSkill::SlideOpening), 5).unwrap();
-        let t_bw = sim.placement().t_wb.inverse();
-        let rotation = super::super::placement::nominal_grasp_rotations()[0];
-        let grasp = t_bw
-            * sim.part().handle_pose(sim.task().q_start)
-            * Pose::from_parts(Translation3::identity(), rotation);
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let q_now = sim.state().unwrap().q;
-        let q_grasp = sim
-            .arm()
-            .inverse(&grasp, &q_now, &IkOptions::global(), &mut rng)
-            .expect("the placement made the grasp reachable")
-            .q;
-        sim.move_joints(&q_grasp, 1.0).unwrap();
-        sim.gripper(GripperCommand::Close).unwrap();
-        assert_eq!(sim.held_part(), Some(sim.task().part));
-        // Pull 25 cm out along the front normal (world +y) in 1 cm steps.
-        let pull = t_bw.rotation * nalgebra::Vector3::y();
-        let mut target = grasp;
-        for _ in 0..25 {
-            target = Pose::from_parts(
-                Translation3::from(target.translation.vector + pull * 0.01),
-                target.rotation,
-            );
-            sim.move_tcp(&target, 0.1).unwrap();
-        }
-        let progress = sim.task_progress().unwrap();
-        assert!(
-            progress.joint_position > sim.task().q_start + 0.2,
-            "{progress:?}"
-        );
-        assert!(progress.holding_target);
-        assert_eq!(progress.resisted_steps, 0);
+/// A joint step per chunk step that the scripted policy can follow within the default safety
+/// limits: 1.5 cm for drawers, 0.04 rad for doors.
+pub fn scripted_step(kind: PartKind) -> f64 {
+    match kind {
+        PartKind::Drawer => 0.015,
+        PartKind::Door => 0.04,
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -8,28 +8,57 @@ use zm_world::skill::SynthSkill;
 #[derive(Debug, thiserror::Error)]
 pub enum TaskError {
     #[error(
-        "cannot tell the skill from task '{0}' (say e.g. 'open drawer', 'close cupboard', or a skill name: slide_opening, slide_closing, hinge_opening, hinge_closing)"
+        "cannot tell the skill from task '{0}' (say e.g. 'open drawer', 'close cupboard', 'pour water into the pot', 'pick up the can', 'put the cup down', 'cut the tofu', 'stir the pan', or a skill name: slide_opening, slide_closing, hinge_opening, hinge_closing, pouring, picking, placing, cutting, stirring)"
     )]
     Unknown(String),
 }
 
-/// The skill a task text asks for: a skill name, or an open/close verb with a drawer or
-/// cupboard/door noun.
+/// The verbs of the object skills, as EPIC's narrations say them.
+const OBJECT_VERBS: [(SynthSkill, &[&str]); 5] = [
+    (SynthSkill::Pouring, &["pour"]),
+    (SynthSkill::Picking, &["pick", "take", "grab", "lift"]),
+    (SynthSkill::Placing, &["place", "put", "set down"]),
+    (SynthSkill::Cutting, &["cut", "slice", "chop"]),
+    (SynthSkill::Stirring, &["stir", "mix"]),
+];
+
+/// The skill a task text asks for: a skill name; an open/close verb with a drawer or
+/// cupboard/door noun; or exactly one object skill's verb ("pour water into the pot").
 pub fn skill_from_task(task: &str) -> Result<SynthSkill, TaskError> {
     let text = task.trim().to_lowercase();
     if let Ok(skill) = text.parse::<SynthSkill>() {
         return Ok(skill);
     }
-    let has = |words: &[&str]| words.iter().any(|w| text.contains(w));
+    let words: Vec<&str> = text
+        .split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .collect();
+    let has = |wanted: &[&str]| {
+        wanted.iter().any(|w| {
+            let phrase: Vec<&str> = w.split(' ').collect();
+            words.windows(phrase.len()).any(|window| {
+                window
+                    .iter()
+                    .zip(&phrase)
+                    .all(|(word, p)| word.starts_with(p))
+            })
+        })
+    };
     let opens = has(&["open", "pull"]);
     let closes = has(&["close", "shut", "push"]);
     let drawer = has(&["drawer"]);
     let hinge = has(&["cupboard", "door", "cabinet"]);
-    match (opens, closes, drawer, hinge) {
-        (true, false, true, false) => Ok(SynthSkill::SlideOpening),
-        (false, true, true, false) => Ok(SynthSkill::SlideClosing),
-        (true, false, false, true) => Ok(SynthSkill::HingeOpening),
-        (false, true, false, true) => Ok(SynthSkill::HingeClosing),
+    let object: Vec<SynthSkill> = OBJECT_VERBS
+        .iter()
+        .filter(|(_, verbs)| has(verbs))
+        .map(|(skill, _)| *skill)
+        .collect();
+    match (opens, closes, drawer, hinge, object.as_slice()) {
+        (true, false, true, false, []) => Ok(SynthSkill::SlideOpening),
+        (false, true, true, false, []) => Ok(SynthSkill::SlideClosing),
+        (true, false, false, true, []) => Ok(SynthSkill::HingeOpening),
+        (false, true, false, true, []) => Ok(SynthSkill::HingeClosing),
+        (false, false, _, _, [skill]) => Ok(*skill),
         _ => Err(TaskError::Unknown(task.to_string())),
     }
 }
@@ -122,7 +151,28 @@ mod tests {
             skill_from_task("hinge_opening").unwrap(),
             SynthSkill::HingeOpening
         );
-        assert!(skill_from_task("pour water").is_err());
         assert!(skill_from_task("open and close drawer").is_err());
+        for (text, skill) in [
+            ("pour water into the pot", SynthSkill::Pouring),
+            ("Pick up the can", SynthSkill::Picking),
+            ("put the cup down", SynthSkill::Placing),
+            ("place the bowl on the counter", SynthSkill::Placing),
+            ("cut the tofu", SynthSkill::Cutting),
+            ("slice cake", SynthSkill::Cutting),
+            ("stir the pan", SynthSkill::Stirring),
+            ("stirring", SynthSkill::Stirring),
+        ] {
+            assert_eq!(skill_from_task(text).unwrap(), skill, "{text}");
+        }
+        // Two skills' verbs, or none, cannot be told apart; the error lists all nine.
+        let err = skill_from_task("pick up the knife and cut the tofu")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("stirring") && err.contains("hinge_closing"),
+            "{err}"
+        );
+        assert!(skill_from_task("wash the dishes").is_err());
+        assert!(skill_from_task("open the cupboard and take a cup").is_err());
     }
 }

@@ -351,6 +351,37 @@ impl FreeObject {
         mesh.relabel(label);
         mesh
     }
+
+    /// Whether a hand or a gripper may take the object by its surface point `p` (object frame):
+    /// a knife, spoon or ladle by its handle, never its blade or bowl; a pan by its handle; a
+    /// bag by its top band; a bowl or pot by its upper wall; the rest anywhere.
+    pub fn graspable(&self, p: &Point3<f64>) -> bool {
+        let (len, h) = (self.length, self.height);
+        match self.kind {
+            ObjectKind::Knife => p.x < -len / 2.0 + 0.11,
+            ObjectKind::Spoon => p.x < len / 2.0 - 0.045,
+            ObjectKind::Ladle => p.x < len / 2.0 - 0.08,
+            ObjectKind::Pan => p.y > self.radius,
+            ObjectKind::Bag => p.z > h - 0.06,
+            ObjectKind::Bowl | ObjectKind::Pot => p.z > 0.6 * h,
+            _ => true,
+        }
+    }
+
+    /// [`Self::mesh_at`], with the triangles of the graspable part labelled `graspable_label`.
+    pub fn mesh_with_graspable(&self, pose: &Pose, label: u16, graspable_label: u16) -> Mesh {
+        let mut mesh = self.mesh.clone();
+        for triangle in &mut mesh.triangles {
+            let [a, b, c] = triangle.indices.map(|i| mesh.positions[i as usize].coords);
+            let centroid = Point3::from((a + b + c) / 3.0);
+            triangle.material.label = if self.graspable(&centroid) {
+                graspable_label
+            } else {
+                label
+            };
+        }
+        mesh.transformed(pose)
+    }
 }
 
 #[cfg(test)]

@@ -81,6 +81,9 @@ pub enum ObjectMotion {
 /// The fraction of the manipulation spent carrying before the skill's own movement.
 const CARRY: f64 = 0.45;
 
+/// How high a lying tool (a knife, a spoon, a ladle) is lifted on its way to its working pose.
+const CUT_LIFT: f64 = 0.08;
+
 impl ObjectMotion {
     /// The held object's world pose at `s ∈ [0, 1]` of the manipulation, from `start`.
     pub fn pose_at(&self, start: &Pose, s: f64) -> Pose {
@@ -106,7 +109,10 @@ impl ObjectMotion {
                 about * carried
             }
             ObjectMotion::Cut { above, depth } => {
-                let mut pose = interpolate_pose(start, above, phase(0.0, CARRY));
+                // Lifted clear of the counter while it turns edge-down.
+                let m = phase(0.0, CARRY);
+                let mut pose = interpolate_pose(start, above, m);
+                pose.translation.vector.z += 4.0 * CUT_LIFT * m * (1.0 - m);
                 pose.translation.vector.z -= depth * phase(CARRY, 1.0);
                 pose
             }
@@ -138,7 +144,11 @@ impl ObjectMotion {
                 };
                 let lower = 0.25;
                 if s < lower {
-                    interpolate_pose(start, &stir_at(0.0, 0.06), min_jerk(s / lower))
+                    // Lifted clear of the counter while it turns upright.
+                    let m = min_jerk(s / lower);
+                    let mut pose = interpolate_pose(start, &stir_at(0.0, 0.06), m);
+                    pose.translation.vector.z += 4.0 * CUT_LIFT * m * (1.0 - m);
+                    pose
                 } else if s < 0.35 {
                     interpolate_pose(&stir_at(0.0, 0.06), &stir_at(0.0, 0.0), phase(lower, 0.35))
                 } else {
@@ -299,8 +309,10 @@ fn pour_motion<R: Rng + ?Sized>(
     let over_at = target.pose.translation.vector
         - towards * (mouth.radius + rng.random_range(0.0..0.3) * target.object.radius)
         + Vector3::z() * (target_mouth + hover - mouth.centre.z);
+    // A container taller than the target's rim and the hover is held clear of the counter.
+    let lowest = held.pose.translation.z + 0.01;
     let over = Pose::from_parts(
-        Translation3::new(over_at.x, over_at.y, over_at.z),
+        Translation3::new(over_at.x, over_at.y, over_at.z.max(lowest)),
         held.pose.rotation,
     );
     let pivot = over
@@ -352,15 +364,77 @@ fn stir_motion<R: Rng + ?Sized>(
     } else {
         0.03
     };
-    let centre = Point3::from(container.pose.translation.vector + Vector3::z() * bottom);
+    let lean = rng.random_range(0.25..0.5);
+    // The handle leans back towards the person (+y).
+    let heading = -FRAC_PI_2 + rng.random_range(-0.3..0.3);
+    // The tool's bowl reaches below its tip when it leans: the tip circles that much higher, so
+    // the tool grazes the container's bottom rather than passing through it.
+    let rest = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), FRAC_PI_2 - lean);
+    let below_tip = held
+        .object
+        .mesh
+        .positions
+        .iter()
+        .map(|p| -(rest * (p - tip)).z)
+        .fold(0.0, f64::max);
+    let centre = Point3::from(
+        container.pose.translation.vector + Vector3::z() * (bottom + below_tip + 0.004),
+    );
     ObjectMotion::Stir {
         centre,
         radius: rng.random_range(0.3..0.6) * container.object.radius,
         turns: rng.random_range(1.5..2.0),
-        lean: rng.random_range(0.25..0.5),
-        // The handle leans back towards the person (+y).
-        heading: -FRAC_PI_2 + rng.random_range(-0.3..0.3),
+        lean,
+        heading,
         tip,
         reach: (tip - Point3::from(held.object.grasp_bar().t_object_bar.translation.vector)).norm(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn no_staged_path_takes_the_held_object_through_the_counter() {
+        let area = StageArea {
+            x: [0.1, 1.9],
+            y: [-0.3, -0.12],
+            z: 0.9,
+        };
+        let skills = [
+            ObjectSkill::Pouring,
+            ObjectSkill::Picking,
+            ObjectSkill::Placing,
+            ObjectSkill::Cutting,
+            ObjectSkill::Stirring,
+        ];
+        for skill in skills {
+            for seed in 0..40 {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let stage = ObjectStage::random(&mut rng, skill, &area);
+                let lowest = (0..=100)
+                    .map(|k| {
+                        let pose = stage.held_pose_at(k as f64 / 100.0);
+                        stage
+                            .held
+                            .object
+                            .mesh
+                            .positions
+                            .iter()
+                            .map(|p| (pose * p).z)
+                            .fold(f64::MAX, f64::min)
+                    })
+                    .fold(f64::MAX, f64::min);
+                assert!(
+                    lowest >= area.z - 0.002,
+                    "{skill:?} seed {seed} ({:?}): {:.1} mm below the counter",
+                    stage.held.object.kind,
+                    1e3 * (area.z - lowest)
+                );
+            }
+        }
     }
 }

@@ -10,6 +10,9 @@ pub const FURNITURE: u16 = 2;
 pub const OBJECT: u16 = 3;
 /// The free object a skill moves (the one held).
 pub const HELD: u16 = 4;
+/// The part of the held object a hand or gripper takes it by (the simulator labels it as the
+/// furniture's handles are labelled: the task's affordance region).
+pub const GRASPABLE: u16 = 5;
 /// The synthetic human hand and forearm.
 pub const HAND: u16 = 10;
 /// A robot arm or gripper.
@@ -35,6 +38,7 @@ pub enum LabelKind {
     Furniture,
     Object,
     Held,
+    Graspable,
     Hand,
     Robot,
     Part(usize),
@@ -49,6 +53,7 @@ pub fn decode(label: u16) -> LabelKind {
         FURNITURE => LabelKind::Furniture,
         OBJECT => LabelKind::Object,
         HELD => LabelKind::Held,
+        GRASPABLE => LabelKind::Graspable,
         HAND => LabelKind::Hand,
         ROBOT => LabelKind::Robot,
         l if l >= PART_BASE => {
