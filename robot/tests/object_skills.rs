@@ -3,13 +3,7 @@
 use zm_robot::eval::{PolicyChoice, SimEpisode, evaluate};
 use zm_world::skill::SynthSkill;
 
-const OBJECT_SKILLS: [SynthSkill; 5] = [
-    SynthSkill::Pouring,
-    SynthSkill::Picking,
-    SynthSkill::Placing,
-    SynthSkill::Cutting,
-    SynthSkill::Stirring,
-];
+const OBJECT_SKILLS: [SynthSkill; 5] = SynthSkill::OBJECT;
 
 fn episode(skill: SynthSkill, policy: PolicyChoice, scripted_grasp: bool) -> SimEpisode {
     SimEpisode {

@@ -44,6 +44,16 @@ pub enum SkillTarget {
     Object(ObjectSkill),
 }
 
+impl ObjectSkill {
+    pub const ALL: [ObjectSkill; 5] = [
+        ObjectSkill::Pouring,
+        ObjectSkill::Picking,
+        ObjectSkill::Placing,
+        ObjectSkill::Cutting,
+        ObjectSkill::Stirring,
+    ];
+}
+
 impl SynthSkill {
     /// The paper's nine skills.
     pub const ALL: [SynthSkill; 9] = [
@@ -51,6 +61,15 @@ impl SynthSkill {
         SynthSkill::SlideClosing,
         SynthSkill::HingeOpening,
         SynthSkill::HingeClosing,
+        SynthSkill::Pouring,
+        SynthSkill::Picking,
+        SynthSkill::Placing,
+        SynthSkill::Cutting,
+        SynthSkill::Stirring,
+    ];
+
+    /// The five that move a free object.
+    pub const OBJECT: [SynthSkill; 5] = [
         SynthSkill::Pouring,
         SynthSkill::Picking,
         SynthSkill::Placing,

@@ -12,13 +12,7 @@ use crate::taxonomy::{Skill, Taxonomy};
 use zm_world::object::ObjectKind;
 use zm_world::scene::labels::{self, LabelKind};
 
-const OBJECT_SKILLS: [SynthSkill; 5] = [
-    SynthSkill::Pouring,
-    SynthSkill::Picking,
-    SynthSkill::Placing,
-    SynthSkill::Cutting,
-    SynthSkill::Stirring,
-];
+const OBJECT_SKILLS: [SynthSkill; 5] = SynthSkill::OBJECT;
 
 fn plan_of(skill: SynthSkill, seed: u64) -> ClipPlan {
     let config = SynthConfig {

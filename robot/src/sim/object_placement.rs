@@ -5,12 +5,14 @@
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use zm_core::pose::Pose;
-use zm_world::camera_motion::{egocentric_eye, look_at};
 
 use super::object_scene::{Closing, ObjectScene};
-use super::placement::{Placement, comfortably_inside, nominal_grasp_rotations, placement_ik};
+use super::placement::{
+    COMFORT, Placement, comfortably_inside, follows, nominal_grasp_rotations, onlooking_camera,
+    placement_ik,
+};
 use crate::gripper::GripperGeometry;
-use crate::kinematics::{ArmModel, IkOptions};
+use crate::kinematics::ArmModel;
 use crate::safety::SafetyLimits;
 
 /// The fingertips stay this far above the counter.
@@ -109,15 +111,13 @@ fn try_placement<R: Rng + ?Sized>(
         .inverse(&home, &grasp_q, &placement_ik(), rng)
         .ok()
         .map(|s| s.q)
-        .filter(|q| comfortably_inside(arm, q, super::placement::COMFORT))?;
+        .filter(|q| comfortably_inside(arm, q, COMFORT))?;
     // The person of the training videos stood in front of the counter, above the work.
     let clearance = (0..=8)
         .map(|k| stage.held_pose_at(k as f64 / 8.0).translation.y + 0.3)
         .fold(f64::MIN, f64::max);
-    let eye = egocentric_eye(rng, &Point3::from(reference), clearance);
     let target = Point3::from(start.lerp(&reference, 0.4) + Vector3::new(0.0, 0.0, 0.03));
-    let r_wc = look_at(&eye, &target, rng.random_range(-0.05..0.05));
-    let t_cw = Pose::from_parts(Translation3::from(eye.coords), r_wc).inverse();
+    let t_cw = onlooking_camera(rng, &Point3::from(reference), clearance, &target);
     Some(Placement {
         t_wb,
         t_cw,
@@ -142,25 +142,12 @@ fn reachable_grasp<R: Rng + ?Sized>(
         let Ok(first) = arm.inverse(&grasp_at(0.0), &arm.home, &placement_ik(), rng) else {
             continue;
         };
-        if !comfortably_inside(arm, &first.q, super::placement::COMFORT) {
+        if !comfortably_inside(arm, &first.q, COMFORT) {
             continue;
         }
-        let mut q = first.q.clone();
         let steps = 16;
-        let followed = (1..=steps).all(|k| {
-            let target = grasp_at(k as f64 / steps as f64);
-            let inside = limits
-                .workspace
-                .contains(&Point3::from(target.translation.vector));
-            match arm.inverse(&target, &q, &IkOptions::tracking(), rng) {
-                Ok(s) if inside && comfortably_inside(arm, &s.q, super::placement::COMFORT) => {
-                    q = s.q;
-                    true
-                }
-                _ => false,
-            }
-        });
-        if followed {
+        let path = (1..=steps).map(|k| grasp_at(k as f64 / steps as f64));
+        if follows(arm, limits, first.q.clone(), path, rng) {
             return Some((first.q, grasp_at(0.0)));
         }
     }

@@ -214,13 +214,7 @@ mod tests {
     use rand::SeedableRng;
     use zm_world::object::StageArea;
 
-    const SKILLS: [ObjectSkill; 5] = [
-        ObjectSkill::Pouring,
-        ObjectSkill::Picking,
-        ObjectSkill::Placing,
-        ObjectSkill::Cutting,
-        ObjectSkill::Stirring,
-    ];
+    const SKILLS: [ObjectSkill; 5] = ObjectSkill::ALL;
 
     fn scene(skill: ObjectSkill, seed: u64) -> ObjectScene {
         let area = StageArea {

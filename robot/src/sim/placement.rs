@@ -94,17 +94,51 @@ fn try_placement<R: Rng + ?Sized>(
             part.handle_pose(q).translation.y + 0.26
         })
         .fold(f64::MIN, f64::max);
-    let eye = egocentric_eye(rng, &Point3::from(reference), clearance);
     // Looking at the handle where it starts keeps it nearest the image centre, where the
     // affordance heuristic looks first.
     let target = Point3::from(start.lerp(&reference, 0.3) + Vector3::new(0.0, 0.03, 0.0));
-    let r_wc = look_at(&eye, &target, rng.random_range(-0.05..0.05));
-    let t_cw = Pose::from_parts(Translation3::from(eye.coords), r_wc).inverse();
+    let t_cw = onlooking_camera(rng, &Point3::from(reference), clearance, &target);
     Some(Placement {
         t_wb,
         t_cw,
         home_q,
         grasp_q,
+    })
+}
+
+/// World → camera of a camera where a person of the training videos would stand (see
+/// `egocentric_eye`), beyond `clearance_y`, looking at `target`.
+pub(super) fn onlooking_camera<R: Rng + ?Sized>(
+    rng: &mut R,
+    reference: &Point3<f64>,
+    clearance_y: f64,
+    target: &Point3<f64>,
+) -> Pose {
+    let eye = egocentric_eye(rng, reference, clearance_y);
+    let r_wc = look_at(&eye, target, rng.random_range(-0.05..0.05));
+    Pose::from_parts(Translation3::from(eye.coords), r_wc).inverse()
+}
+
+/// Whether tracking IK from `q` follows the TCP `targets` (base frame) inside the workspace
+/// and clear of the joint limits.
+pub(super) fn follows<R: Rng + ?Sized>(
+    arm: &ArmModel,
+    limits: &SafetyLimits,
+    mut q: Vec<f64>,
+    targets: impl IntoIterator<Item = Pose>,
+    rng: &mut R,
+) -> bool {
+    targets.into_iter().all(|target| {
+        let inside = limits
+            .workspace
+            .contains(&Point3::from(target.translation.vector));
+        match arm.inverse(&target, &q, &IkOptions::tracking(), rng) {
+            Ok(s) if inside && comfortably_inside(arm, &s.q, COMFORT) => {
+                q = s.q;
+                true
+            }
+            _ => false,
+        }
     })
 }
 
@@ -127,22 +161,10 @@ fn reachable_grasp<R: Rng + ?Sized>(
         else {
             continue;
         };
-        let mut q = first.q.clone();
         let steps = 12;
-        let followed = (1..=steps).all(|k| {
-            let joint_q = task.q_start + (beyond - task.q_start) * k as f64 / steps as f64;
-            let target = grasp_at(joint_q);
-            let inside = limits
-                .workspace
-                .contains(&Point3::from(target.translation.vector));
-            match arm.inverse(&target, &q, &IkOptions::tracking(), rng) {
-                Ok(s) if inside && comfortably_inside(arm, &s.q, COMFORT) => {
-                    q = s.q;
-                    true
-                }
-                _ => false,
-            }
-        });
+        let path = (1..=steps)
+            .map(|k| grasp_at(task.q_start + (beyond - task.q_start) * k as f64 / steps as f64));
+        let followed = follows(arm, limits, first.q.clone(), path, rng);
         if followed && comfortably_inside(arm, &first.q, COMFORT) {
             return Some(first.q);
         }

@@ -404,14 +404,7 @@ mod tests {
             y: [-0.3, -0.12],
             z: 0.9,
         };
-        let skills = [
-            ObjectSkill::Pouring,
-            ObjectSkill::Picking,
-            ObjectSkill::Placing,
-            ObjectSkill::Cutting,
-            ObjectSkill::Stirring,
-        ];
-        for skill in skills {
+        for skill in ObjectSkill::ALL {
             for seed in 0..40 {
                 let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
                 let stage = ObjectStage::random(&mut rng, skill, &area);
