@@ -35,7 +35,7 @@ impl DefaultData {
 #[derive(Debug, thiserror::Error)]
 pub enum DefaultDataError {
     #[error(
-        "--skill {0}: the synthetic generator films only slide_opening, slide_closing, hinge_opening and hinge_closing"
+        "--skill {0}: the synthetic generator films the nine skills (slide_opening, slide_closing, hinge_opening, hinge_closing, pouring, picking, placing, cutting, stirring), not this one"
     )]
     Unsupported(Skill),
     #[error("synthetic data: {0}")]

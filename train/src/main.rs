@@ -29,7 +29,8 @@ struct Cli {
     #[arg(long)]
     data: Option<PathBuf>,
     /// Skill: checked against the dataset with --data; chooses the synthetic skill without it
-    /// (slide_opening, slide_closing, hinge_opening, hinge_closing). Default: slide_opening.
+    /// (slide_opening, slide_closing, hinge_opening, hinge_closing, pouring, picking, placing,
+    /// cutting, stirring). Default: slide_opening.
     #[arg(long)]
     skill: Option<Skill>,
     /// Output folder: checkpoints/{last,best,epoch-N}, metrics.csv, loss.png, config.json, summary.json.
