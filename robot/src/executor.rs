@@ -463,12 +463,12 @@ impl<'a> Executor<'a> {
             };
             self.report.queries += 1;
             self.log.predicted(state.time_ns, &chunk);
-            let still = chunk.iter().all(|p| {
+            let still = |p: &zm_core::pose::Pose| {
                 (p.translation.vector - pose_in_camera.translation.vector).norm()
                     <= STILL_TRANSLATION
                     && p.rotation.angle_to(&pose_in_camera.rotation) <= STILL_ROTATION
-            });
-            if self.config.release_at_end && still {
+            };
+            if self.config.release_at_end && chunk.iter().all(still) {
                 return self.release();
             }
             let n = self.config.steps_per_query.unwrap_or(chunk.len());

@@ -148,7 +148,6 @@ impl ObjectScene {
         let height = self.lowest_point(&self.pose) - self.counter_z;
         let up = self.pose.rotation * Vector3::z();
         let tilt = up.angle(&Vector3::z());
-        let fallen = Vector3::new(0.0, 0.0, -height.max(0.0));
         if height <= PLACE_HEIGHT && tilt <= PLACE_TILT {
             let yaw = self.pose.rotation.euler_angles().2;
             let at = self.pose.translation.vector;
@@ -158,6 +157,7 @@ impl ObjectScene {
             );
             self.released = Some(Release::Resting);
         } else {
+            let fallen = Vector3::new(0.0, 0.0, -height.max(0.0));
             self.pose = Pose::from_parts(
                 Translation3::from(self.pose.translation.vector + fallen),
                 self.pose.rotation,

@@ -439,9 +439,7 @@ impl SimRobot {
                 scene.take(&t_world_tcp);
                 across
             }
-            Closing::Held { width: across } | Closing::OffGraspable { width: across }
-                if across >= min && across <= width =>
-            {
+            Closing::OffGraspable { width: across } if across >= min && across <= width => {
                 self.slips += 1;
                 across
             }
