@@ -240,6 +240,8 @@ pub struct EvalReport {
     pub ci95: [f64; 2],
     pub failures_by_stage: BTreeMap<String, usize>,
     pub results: Vec<TrialResult>,
+    /// Trials the sim could not stage, each replaced by the next seed.
+    pub unstaged: Vec<UnstagedTrial>,
 }
 
 /// The Wilson score interval for `successes` of `n` at normal quantile `z`.
@@ -264,7 +266,21 @@ pub fn trial_seed(seed: u64, k: usize) -> u64 {
     z ^ (z >> 31)
 }
 
+/// A trial the sim could not stage (no reachable placement after every redraw, or no object
+/// the arm's gripper can take); the evaluation draws another in its place.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct UnstagedTrial {
+    pub trial: usize,
+    pub seed: u64,
+    pub reason: String,
+}
+
 /// Runs `trials` seeded trials; with `log_dir`, each writes `trial_K.mcap` there.
+///
+/// A trial the sim cannot stage is recorded in [`EvalReport::unstaged`] and replaced by the next
+/// seed, as an experimenter re-sets a scene the robot cannot work in; it counts neither as a
+/// success nor as a failure of the system. When more trials are unstaged than were asked for,
+/// the skill cannot be staged for this arm and the evaluation fails with the last reason.
 pub fn evaluate(
     episode: &SimEpisode,
     trials: usize,
@@ -272,14 +288,36 @@ pub fn evaluate(
     log_dir: Option<&PathBuf>,
 ) -> Result<EvalReport, EvalError> {
     let mut results = Vec::with_capacity(trials);
-    for trial in 0..trials {
+    let mut unstaged = Vec::new();
+    let mut trial = 0;
+    while results.len() < trials {
         let mut log = match log_dir {
             Some(dir) => EpisodeLog::create(&dir.join(format!("trial_{trial}.mcap")))?,
             None => EpisodeLog::disabled(),
         };
-        let (report, sim, trial_seed_used) =
-            run_sim_episode(episode, trial_seed(seed, trial), &mut log)
-                .map_err(|source| EvalError::Setup { trial, source })?;
+        let seed_k = trial_seed(seed, trial);
+        let (report, sim, trial_seed_used) = match run_sim_episode(episode, seed_k, &mut log) {
+            Ok(ran) => ran,
+            Err(source @ (SimError::NoPlacement(_) | SimError::NothingToGrasp(..)))
+                if unstaged.len() < trials.max(1) =>
+            {
+                let reason = source.to_string();
+                let mut meta = BTreeMap::new();
+                meta.insert("task".into(), episode.skill.name().to_string());
+                meta.insert("outcome".into(), "unstaged".to_string());
+                meta.insert("reason".into(), reason.clone());
+                meta.insert("seed".into(), seed_k.to_string());
+                log.finish(meta)?;
+                unstaged.push(UnstagedTrial {
+                    trial,
+                    seed: seed_k,
+                    reason,
+                });
+                trial += 1;
+                continue;
+            }
+            Err(source) => return Err(EvalError::Setup { trial, source }),
+        };
         let outcome = attribute(&report, &sim.target_in_camera(true));
         let mut meta = BTreeMap::new();
         meta.insert("task".into(), episode.skill.name().to_string());
@@ -297,11 +335,17 @@ pub fn evaluate(
             candidates: report.candidates,
             progress: report.progress,
         });
+        trial += 1;
     }
-    Ok(summarize(episode, seed, results))
+    Ok(summarize(episode, seed, results, unstaged))
 }
 
-fn summarize(episode: &SimEpisode, seed: u64, results: Vec<TrialResult>) -> EvalReport {
+fn summarize(
+    episode: &SimEpisode,
+    seed: u64,
+    results: Vec<TrialResult>,
+    unstaged: Vec<UnstagedTrial>,
+) -> EvalReport {
     let trials = results.len();
     let successes = results
         .iter()
@@ -337,6 +381,7 @@ fn summarize(episode: &SimEpisode, seed: u64, results: Vec<TrialResult>) -> Eval
         ci95: wilson_interval(successes, trials, 1.959_963_984_540_054),
         failures_by_stage,
         results,
+        unstaged,
     }
 }
 

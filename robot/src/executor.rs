@@ -17,7 +17,7 @@ use crate::frames::Retargeting;
 use crate::grasp::affordance::lift_pixel;
 use crate::grasp::{
     Affordance, GraspCandidate, GraspSource, SceneCloud, SceneCollider, SelectionMode,
-    closest_equivalent, select_grasp,
+    SupportPlane, closest_equivalent, select_grasp,
 };
 use crate::gripper::GripperGeometry;
 use crate::log::EpisodeLog;
@@ -342,24 +342,29 @@ impl<'a> Executor<'a> {
         let body = t_c_tcp * Point3::new(0.0, 0.0, -0.06);
         let own = move |p: &Point3<f64>| (p - body).norm() < 0.1;
         let mode = self.config.selection;
-        let candidates = match mode {
-            SelectionMode::AffordancePointOnly => Vec::new(),
-            SelectionMode::ScoreOnly => {
-                let cloud =
-                    SceneCloud::from_frame(&frame, self.config.cloud_stride + 1, None, &own);
-                match grasps.propose(&cloud, None) {
-                    Ok(c) => c,
-                    Err(e) => return stop(Stage::Grasp, e.to_string()),
-                }
-            }
+        // The grasp cloud: around the contact point, or the whole view without affordance.
+        let cloud = match mode {
+            SelectionMode::AffordancePointOnly => None,
+            SelectionMode::ScoreOnly => Some((
+                SceneCloud::from_frame(&frame, self.config.cloud_stride + 1, None, &own),
+                None,
+            )),
             SelectionMode::AffordanceAndGrasp { .. } => {
                 let crop = Some((contact, self.config.crop_radius));
-                let cloud = SceneCloud::from_frame(&frame, self.config.cloud_stride, crop, &own);
-                match grasps.propose(&cloud, Some(&contact)) {
-                    Ok(c) => c,
-                    Err(e) => return stop(Stage::Grasp, e.to_string()),
-                }
+                Some((
+                    SceneCloud::from_frame(&frame, self.config.cloud_stride, crop, &own),
+                    Some(contact),
+                ))
             }
+        };
+        // The surface the object rests on: grasps may touch it, the approach may not pass it.
+        let support = cloud.as_ref().and_then(|(c, _)| SupportPlane::fit(c));
+        let candidates = match &cloud {
+            None => Vec::new(),
+            Some((cloud, focus)) => match grasps.propose(cloud, focus.as_ref()) {
+                Ok(c) => c,
+                Err(e) => return stop(Stage::Grasp, e.to_string()),
+            },
         };
         self.report.candidates = candidates.len();
         let selected = select_grasp(
@@ -382,7 +387,7 @@ impl<'a> Executor<'a> {
             );
         };
         self.report.grasp = Some(grasp);
-        let collider = match SceneCollider::from_frame(&frame, 2, &own) {
+        let collider = match SceneCollider::from_frame(&frame, 2, &own, support) {
             Ok(c) => c,
             Err(e) => return stop(Stage::Approach, e.to_string()),
         };

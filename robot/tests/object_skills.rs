@@ -49,3 +49,18 @@ fn the_whole_system_grasps_free_objects_and_failed_grasps_are_logged_by_stage() 
         "{grasped} of 20 whole-system trials succeeded"
     );
 }
+
+#[test]
+fn a_skill_the_arm_cannot_be_staged_for_fails_by_name_after_recording_the_unstaged_trials() {
+    // Jaws that close no narrower than 20 cm take none of the picking objects.
+    let mut arm = zm_robot::kinematics::ArmModel::franka_panda();
+    arm.gripper_width = [0.20, 0.30];
+    let episode = SimEpisode {
+        arm,
+        ..episode(SynthSkill::Picking, PolicyChoice::Scripted, true)
+    };
+    let error = evaluate(&episode, 2, 0, None).unwrap_err();
+    let message = format!("{error}: {}", std::error::Error::source(&error).unwrap());
+    assert!(message.contains("trial 2"), "{message}");
+    assert!(message.contains("picking"), "{message}");
+}

@@ -72,6 +72,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
         for (stage, n) in &report.failures_by_stage {
             out(&format!("  failed at {stage}: {n}"))?;
         }
+        for u in &report.unstaged {
+            out(&format!(
+                "  trial {} (seed {}) not staged, replaced by the next seed: {}",
+                u.trial, u.seed, u.reason
+            ))?;
+        }
     }
     Ok(())
 }

@@ -17,6 +17,12 @@
 //! 5. **collision**: no cloud point may lie inside either finger or the palm (parry
 //!    point-in-cuboid tests on the boxes of [`GripperGeometry`]).
 //!
+//! The support the objects rest on (the cloud's dominant plane, [`SupportPlane`]) is taken out
+//! first, as Dex-Net and GPD segment the object from its table: no seed lies on it, its points
+//! are neither held nor obstacles, and instead no finger or palm corner of the open gripper may
+//! reach more than [`SUPPORT_TOLERANCE`] through it. So a spoon lying on the counter is taken
+//! with the fingertips at the counter, as a person would.
+//!
 //! The score is the mean side score × how well the region is filled × a preference for narrow
 //! openings × how squarely the jaws cross the segment; near-duplicates are suppressed.
 
@@ -28,6 +34,7 @@ use rand_chacha::ChaCha8Rng;
 use zm_core::pose::Pose;
 
 use super::cloud::SceneCloud;
+use super::support::{SUPPORT_TOLERANCE, SupportPlane};
 use super::{GraspCandidate, GraspOrigin, GraspSource, GraspSourceError};
 use crate::gripper::{GripperGeometry, TcpBox};
 
@@ -143,7 +150,9 @@ impl AntipodalSampler {
     fn evaluate(
         &self,
         cloud: &SceneCloud,
+        support: Option<&SupportPlane>,
         near: &[usize],
+        near_on_support: &[bool],
         local_at_seed: &[Point3<f64>],
         seed_point: &Point3<f64>,
         rotation: &UnitQuaternion<f64>,
@@ -155,8 +164,9 @@ impl AntipodalSampler {
             .map(|p| Point3::new(p.x, p.y, p.z - depth))
             .collect();
         let open = g.closing_region(g.max_width);
+        let on_support = |k: usize| near_on_support[k];
         let between: Vec<usize> = (0..near.len())
-            .filter(|&k| inside(&open, &local[k]))
+            .filter(|&k| inside(&open, &local[k]) && !on_support(k))
             .collect();
         if between.len() < self.params.min_points {
             return None;
@@ -179,7 +189,10 @@ impl AntipodalSampler {
             ),
             ..open
         };
-        let held: Vec<Point3<f64>> = local.iter().filter(|p| inside(&slab, p)).copied().collect();
+        let held: Vec<Point3<f64>> = (0..local.len())
+            .filter(|&k| inside(&slab, &local[k]) && !on_support(k))
+            .map(|k| local[k])
+            .collect();
         let across = principal_axis(&held).map_or(0.0, |e| e.y.abs());
         if across > 0.5 {
             return None;
@@ -211,7 +224,13 @@ impl AntipodalSampler {
         {
             return None;
         }
-        if self.collides(&local, shift, width) {
+        let off_support: Vec<Point3<f64>> = (0..local.len())
+            .filter(|&k| !on_support(k))
+            .map(|k| local[k])
+            .collect();
+        if self.collides(&off_support, shift, width)
+            || support.is_some_and(|plane| self.passes_through(plane, &centre, rotation))
+        {
             return None;
         }
         let side_score: f64 = sides
@@ -241,7 +260,28 @@ impl AntipodalSampler {
         })
     }
 
-    fn candidates_at(&self, cloud: &SceneCloud, seed: usize) -> Vec<GraspCandidate> {
+    /// Whether a finger or the palm, the TCP at `centre` turned by `rotation`, reaches more than
+    /// [`SUPPORT_TOLERANCE`] through the support plane. The gripper arrives fully open, so the
+    /// fingers stand at their widest.
+    fn passes_through(
+        &self,
+        plane: &SupportPlane,
+        centre: &Point3<f64>,
+        rotation: &UnitQuaternion<f64>,
+    ) -> bool {
+        let t_c_tcp = Pose::from_parts(centre.coords.into(), *rotation);
+        self.gripper
+            .collision_boxes(self.gripper.max_width)
+            .iter()
+            .any(|b| plane.penetration(&t_c_tcp, b) > SUPPORT_TOLERANCE)
+    }
+
+    fn candidates_at(
+        &self,
+        cloud: &SceneCloud,
+        support: Option<&SupportPlane>,
+        seed: usize,
+    ) -> Vec<GraspCandidate> {
         let Some(normal) = cloud.normals[seed] else {
             return Vec::new();
         };
@@ -252,6 +292,10 @@ impl AntipodalSampler {
         };
         let deepest = self.params.depths.iter().cloned().fold(0.0, f64::max);
         let near = cloud.within(&p, self.reach() + deepest);
+        let near_on_support: Vec<bool> = near
+            .iter()
+            .map(|&i| support.is_some_and(|plane| plane.holds(&cloud.points[i])))
+            .collect();
         let base_closing = approach.cross(&along);
         let axis = Unit::new_normalize(approach);
         let mut out = Vec::new();
@@ -268,7 +312,16 @@ impl AntipodalSampler {
                 .map(|&i| Point3::from(inverse * (cloud.points[i] - p)))
                 .collect();
             for depth in self.params.depths {
-                if let Some(c) = self.evaluate(cloud, &near, &local, &p, &rotation, depth) {
+                if let Some(c) = self.evaluate(
+                    cloud,
+                    support,
+                    &near,
+                    &near_on_support,
+                    &local,
+                    &p,
+                    &rotation,
+                    depth,
+                ) {
                     out.push(c);
                 }
             }
@@ -329,7 +382,12 @@ impl GraspSource for AntipodalSampler {
         cloud: &SceneCloud,
         focus: Option<&Point3<f64>>,
     ) -> Result<Vec<GraspCandidate>, GraspSourceError> {
-        let with_normal = (0..cloud.len()).filter(|&i| cloud.normals[i].is_some());
+        let support = SupportPlane::fit(cloud);
+        // Seeds on the support never give a grasp.
+        let with_normal = (0..cloud.len()).filter(|&i| {
+            cloud.normals[i].is_some()
+                && !support.is_some_and(|plane| plane.holds(&cloud.points[i]))
+        });
         let distance = |i: usize| focus.map_or(0.0, |f| (cloud.points[i] - f).norm());
         let mut far: Vec<usize> = with_normal
             .filter(|&i| distance(i) <= self.params.focus_radius)
@@ -345,7 +403,7 @@ impl GraspSource for AntipodalSampler {
         let seeds: Vec<usize> = near.into_iter().chain(far.into_iter().take(rest)).collect();
         let all: Vec<GraspCandidate> = seeds
             .iter()
-            .flat_map(|&s| self.candidates_at(cloud, s))
+            .flat_map(|&s| self.candidates_at(cloud, support.as_ref(), s))
             .collect();
         Ok(suppress_duplicates(all, self.params.max_candidates))
     }
@@ -408,6 +466,60 @@ mod tests {
             centre.y.abs() < 0.006 && (centre.z - 0.5).abs() < 0.012,
             "{centre}"
         );
+    }
+
+    /// A camera looking straight down at a table 0.6 m away (normal −z) with a bar (1.2 cm
+    /// square section, 15 cm long, along x) lying on it; the bar's top and its near side are
+    /// seen.
+    fn bar_on_a_table() -> SceneCloud {
+        let (mut points, mut normals) = (Vec::new(), Vec::new());
+        let (table, t, y0) = (0.6, 0.012, 0.05);
+        let step = 0.002;
+        for i in 0..=100 {
+            for j in 0..=100 {
+                let (x, y) = (-0.1 + step * i as f64, -0.05 + step * j as f64);
+                if (y - y0).abs() > t / 2.0 || x.abs() > 0.075 {
+                    points.push(Point3::new(x, y, table));
+                    normals.push(Some(Vector3::new(0.0, 0.0, -1.0)));
+                }
+            }
+        }
+        for i in 0..=75 {
+            let x = -0.075 + step * i as f64;
+            for k in 0..=6 {
+                let s = k as f64 * step;
+                points.push(Point3::new(x, y0 - t / 2.0 + s, table - t));
+                normals.push(Some(Vector3::new(0.0, 0.0, -1.0)));
+                points.push(Point3::new(x, y0 - t / 2.0, table - t + s));
+                normals.push(Some(Vector3::new(0.0, -1.0, 0.0)));
+            }
+        }
+        SceneCloud::from_points(points, normals)
+    }
+
+    #[test]
+    fn a_bar_lying_on_a_table_is_grasped_with_the_fingers_touching_the_table_not_through_it() {
+        // The TCP no deeper than 3 mm below the bar's top: the open fingers' tips then reach
+        // the table, so the table must be told apart from what the jaws hold.
+        let params = AntipodalParams {
+            depths: [0.003, 0.006, 0.009, 0.012],
+            ..AntipodalParams::default()
+        };
+        let sampler = AntipodalSampler::new(GripperGeometry::default(), params);
+        let cloud = bar_on_a_table();
+        let grasps = sampler
+            .propose(&cloud, Some(&Point3::new(0.0, 0.05, 0.588)))
+            .unwrap();
+        assert!(!grasps.is_empty(), "no grasp on the bar");
+        let table = SupportPlane::fit(&cloud).expect("the table is the support");
+        for g in &grasps {
+            let closing = g.t_c_tcp.rotation * Vector3::y();
+            assert!(closing.y.abs() > 0.9, "closing along the bar: {closing}");
+            assert!(g.width < 0.04, "{}", g.width);
+            for b in GripperGeometry::default().collision_boxes(0.08) {
+                assert!(table.penetration(&g.t_c_tcp, &b) <= SUPPORT_TOLERANCE);
+            }
+        }
     }
 
     #[test]

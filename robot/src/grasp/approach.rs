@@ -1,5 +1,9 @@
 //! The straight approach: pre-grasp → grasp along the approach axis, collision-checked by
 //! casting each gripper box (parry shape cast) against a triangle mesh of the depth image.
+//!
+//! With a support plane (see [`super::support`]), the surface on it is left out of the mesh
+//! and the plane itself is the obstacle: the fingers may touch it, as the grasp sampler lets
+//! them, but not reach more than [`SUPPORT_TOLERANCE`] through it.
 
 use nalgebra::{Point2, Point3};
 use parry3d_f64::query::{ShapeCastOptions, cast_shapes};
@@ -7,6 +11,7 @@ use parry3d_f64::shape::TriMesh;
 use zm_core::pose::Pose;
 
 use super::GraspCandidate;
+use super::support::{SUPPORT_TOLERANCE, SupportPlane};
 use crate::gripper::GripperGeometry;
 use crate::robot::CameraFrame;
 
@@ -16,7 +21,9 @@ const CONTINUITY: f64 = 0.02;
 
 /// The observed surfaces as a mesh, camera frame.
 pub struct SceneCollider {
-    mesh: TriMesh,
+    /// `None` when every surface seen lies on the support.
+    mesh: Option<TriMesh>,
+    support: Option<SupportPlane>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -43,11 +50,12 @@ pub struct ApproachPlan {
 
 impl SceneCollider {
     /// A mesh over every `stride`-th pixel, without the pixels `exclude` accepts (the gripper's
-    /// own image).
+    /// own image) and, given a `support` plane, without the surface on it.
     pub fn from_frame(
         frame: &CameraFrame,
         stride: u32,
         exclude: &dyn Fn(&Point3<f64>) -> bool,
+        support: Option<SupportPlane>,
     ) -> Result<SceneCollider, ApproachError> {
         let s = stride.max(1);
         let (w, h) = (
@@ -65,7 +73,7 @@ impl SceneCollider {
                 };
                 let centre = Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5);
                 let p = frame.intrinsics.unproject(&centre, f64::from(z));
-                if exclude(&p) {
+                if exclude(&p) || support.is_some_and(|plane| plane.holds(&p)) {
                     continue;
                 }
                 let k = (gy * w + gx) as usize;
@@ -92,11 +100,14 @@ impl SceneCollider {
                 }
             }
         }
-        if triangles.is_empty() {
-            return Err(ApproachError::EmptyScene);
-        }
-        let mesh = TriMesh::new(vertices, triangles).map_err(|_| ApproachError::EmptyScene)?;
-        Ok(SceneCollider { mesh })
+        let mesh = match (triangles.is_empty(), support) {
+            (true, None) => return Err(ApproachError::EmptyScene),
+            (true, Some(_)) => None,
+            (false, _) => {
+                Some(TriMesh::new(vertices, triangles).map_err(|_| ApproachError::EmptyScene)?)
+            }
+        };
+        Ok(SceneCollider { mesh, support })
     }
 
     /// The first contact (fraction of the way, 0..1) of any gripper box moving in a straight
@@ -121,19 +132,29 @@ impl SceneCollider {
             .iter()
             .zip(names)
             .filter_map(|(b, name)| {
+                let through = self
+                    .support
+                    .and_then(|plane| crossing(&plane, b, from, to))
+                    .map(|fraction| (name, fraction));
                 let start = from * b.t_tcp_box;
-                let hit = cast_shapes(
-                    &start,
-                    &motion,
-                    &b.cuboid(),
-                    &Pose::identity(),
-                    &nalgebra::Vector3::zeros(),
-                    &self.mesh,
-                    options,
-                )
-                .ok()
-                .flatten()?;
-                Some((name, hit.time_of_impact))
+                let hit = self.mesh.as_ref().and_then(|mesh| {
+                    cast_shapes(
+                        &start,
+                        &motion,
+                        &b.cuboid(),
+                        &Pose::identity(),
+                        &nalgebra::Vector3::zeros(),
+                        mesh,
+                        options,
+                    )
+                    .ok()
+                    .flatten()
+                    .map(|hit| (name, hit.time_of_impact))
+                });
+                [hit, through]
+                    .into_iter()
+                    .flatten()
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
@@ -170,6 +191,25 @@ impl SceneCollider {
     }
 }
 
+/// Where on the straight move `from` → `to` (fraction 0..1) box `b` first reaches more than
+/// [`SUPPORT_TOLERANCE`] through `plane`; `None` when it never does. A corner's distance to the
+/// plane changes linearly along a translation, so the ends decide it.
+fn crossing(
+    plane: &SupportPlane,
+    b: &crate::gripper::TcpBox,
+    from: &Pose,
+    to: &Pose,
+) -> Option<f64> {
+    let (d0, d1) = (plane.penetration(from, b), plane.penetration(to, b));
+    if d0 > SUPPORT_TOLERANCE {
+        return Some(0.0);
+    }
+    (d1 > SUPPORT_TOLERANCE).then(|| {
+        // The deepest corner may change along the way; the bound by the ends is conservative.
+        ((SUPPORT_TOLERANCE - d0) / (d1 - d0)).clamp(0.0, 1.0)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -195,7 +235,7 @@ mod tests {
 
     #[test]
     fn moving_into_a_wall_hits_it_and_stopping_short_does_not() {
-        let collider = SceneCollider::from_frame(&wall(), 1, &|_| false).unwrap();
+        let collider = SceneCollider::from_frame(&wall(), 1, &|_| false, None).unwrap();
         let g = GripperGeometry::default();
         let from = Pose::translation(0.0, 0.0, 0.5);
         let into = Pose::translation(0.0, 0.0, 1.2);
@@ -205,5 +245,25 @@ mod tests {
         assert!((fraction - 0.49 / 0.7).abs() < 0.02, "{fraction}");
         let short = Pose::translation(0.0, 0.0, 0.9);
         assert!(collider.sweep(&g, g.max_width, &from, &short).is_none());
+    }
+
+    #[test]
+    fn on_a_support_the_fingers_may_touch_it_but_not_pass_through() {
+        let support = SupportPlane {
+            normal: nalgebra::Unit::new_normalize(nalgebra::Vector3::new(0.0, 0.0, -1.0)),
+            offset: -1.0,
+        };
+        let collider = SceneCollider::from_frame(&wall(), 1, &|_| false, Some(support)).unwrap();
+        let g = GripperGeometry::default();
+        let from = Pose::translation(0.0, 0.0, 0.5);
+        // The fingertips (tip = +1 cm) end 1 mm into the wall: touching.
+        let touching = Pose::translation(0.0, 0.0, 0.991);
+        assert!(collider.sweep(&g, g.max_width, &from, &touching).is_none());
+        let through = Pose::translation(0.0, 0.0, 1.0);
+        let (part, fraction) = collider
+            .sweep(&g, g.max_width, &from, &through)
+            .expect("hits");
+        assert_eq!(part, "finger");
+        assert!((fraction - 0.492 / 0.5).abs() < 0.01, "{fraction}");
     }
 }

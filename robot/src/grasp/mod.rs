@@ -8,6 +8,7 @@ pub mod approach;
 pub mod cloud;
 pub mod graspnet;
 pub mod select;
+pub mod support;
 
 pub use affordance::{Affordance, AffordanceError, HandleLabelAffordance, VrbJsonAffordance};
 pub use antipodal::{AntipodalParams, AntipodalSampler};
@@ -15,6 +16,7 @@ pub use approach::{ApproachError, ApproachPlan, SceneCollider};
 pub use cloud::SceneCloud;
 pub use graspnet::{GraspGroupError, GraspGroupSource};
 pub use select::{SelectionMode, closest_equivalent, select_grasp};
+pub use support::SupportPlane;
 
 use zm_core::pose::Pose;
 
