@@ -27,6 +27,7 @@ pub const NOUN_BOWL: u32 = 7;
 pub const NOUN_DRAWER: u32 = 8;
 pub const NOUN_CUP: u32 = 13;
 pub const NOUN_BAG: u32 = 19;
+pub const NOUN_SPATULA: u32 = 20;
 pub const NOUN_WATER: u32 = 27;
 pub const NOUN_POT: u32 = 29;
 pub const NOUN_CAN: u32 = 61;
@@ -92,6 +93,7 @@ fn object_noun(kind: ObjectKind) -> (&'static str, u32) {
         ObjectKind::Bag => ("bag", NOUN_BAG),
         ObjectKind::Knife => ("knife", NOUN_KNIFE),
         ObjectKind::Ladle => ("ladle", NOUN_LADLE),
+        ObjectKind::Spatula => ("spatula", NOUN_SPATULA),
         ObjectKind::Pot => ("pot", NOUN_POT),
         ObjectKind::Pan => ("pan", NOUN_PAN),
         ObjectKind::Tofu => ("tofu", NOUN_TOFU),
@@ -232,6 +234,7 @@ pub fn noun_classes() -> Vec<ClassEntry> {
         class(NOUN_BOWL, "bowl", &["bowl"], "crockery"),
         class(NOUN_CUP, "cup", &["cup"], "crockery"),
         class(NOUN_BAG, "bag", &["bag"], "containers"),
+        class(NOUN_SPATULA, "spatula", &["spatula"], "utensils"),
         class(NOUN_WATER, "water", &["water"], "drinks"),
         class(NOUN_POT, "pot", &["pot"], "cookware"),
         class(NOUN_CAN, "can", &["can"], "containers"),

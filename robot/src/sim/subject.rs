@@ -96,7 +96,8 @@ pub fn object_trial<R: Rng + ?Sized>(
     };
     let scene = (0..STAGE_TRIES)
         .map(|_| {
-            let stage = ObjectStage::random(rng, skill, &area);
+            let stage =
+                ObjectStage::random_for_jaws(rng, skill, &area, config.arm.gripper_width[0]);
             ObjectScene::new(rng, stage, area.z)
         })
         .find(|scene| fits(scene, &config.gripper, &config.arm))

@@ -31,6 +31,9 @@ pub enum ObjectKind {
     Bag,
     Knife,
     Ladle,
+    /// A wooden spatula with a wide flat handle: the stirring tool for jaws that close no
+    /// narrower than the spoon's and ladle's handles (see `ObjectStage::random_for_jaws`).
+    Spatula,
     Pot,
     Pan,
     Tofu,
@@ -49,6 +52,7 @@ impl ObjectKind {
             ObjectKind::Bag => "bag",
             ObjectKind::Knife => "knife",
             ObjectKind::Ladle => "ladle",
+            ObjectKind::Spatula => "spatula",
             ObjectKind::Pot => "pot",
             ObjectKind::Pan => "pan",
             ObjectKind::Tofu => "tofu",
@@ -71,6 +75,9 @@ pub struct Opening {
     pub centre: Point3<f64>,
     pub radius: f64,
 }
+
+/// Length of a spatula's blade, metres.
+const SPATULA_BLADE: f64 = 0.09;
 
 /// One free object: its kind, its size and its mesh in its own frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -197,6 +204,23 @@ impl FreeObject {
                 ladle.append(&bowl.transformed(&Pose::translation(len / 2.0 - 0.04, 0.0, 0.03)));
                 (0.04, 0.06, len, ladle)
             }
+            ObjectKind::Spatula => {
+                // The widest real wooden spatulas: a flat handle 34–38 mm wide, 14 mm thick.
+                let (len, half_width) =
+                    (rng.random_range(0.28..0.32), rng.random_range(0.017..0.019));
+                let wood = material([0.62, 0.45, 0.27], 0.12);
+                let mut spatula = Mesh::box_between(
+                    Point3::new(-len / 2.0, -half_width, 0.0),
+                    Point3::new(len / 2.0 - SPATULA_BLADE, half_width, 0.014),
+                    wood,
+                );
+                spatula.append(&Mesh::box_between(
+                    Point3::new(len / 2.0 - SPATULA_BLADE, -0.03, 0.0),
+                    Point3::new(len / 2.0, 0.03, 0.008),
+                    wood,
+                ));
+                (0.03, 0.014, len, spatula)
+            }
             ObjectKind::Knife => {
                 let len = rng.random_range(0.26..0.3);
                 let handle_len = 0.11;
@@ -303,7 +327,7 @@ impl FreeObject {
                 UnitQuaternion::identity(),
                 0.1,
             ),
-            ObjectKind::Spoon | ObjectKind::Ladle => (
+            ObjectKind::Spoon | ObjectKind::Ladle | ObjectKind::Spatula => (
                 Vector3::new(-len / 4.0, 0.0, h.min(0.036)),
                 UnitQuaternion::identity(),
                 0.1,
@@ -341,6 +365,7 @@ impl FreeObject {
             ObjectKind::Knife => Some(Point3::new(self.length / 2.0 - 0.07, -0.02, 0.009)),
             ObjectKind::Spoon => Some(Point3::new(self.length / 2.0 - 0.025, 0.0, 0.004)),
             ObjectKind::Ladle => Some(Point3::new(self.length / 2.0 - 0.04, 0.0, 0.0)),
+            ObjectKind::Spatula => Some(Point3::new(self.length / 2.0 - 0.03, 0.0, 0.004)),
             _ => None,
         }
     }
@@ -361,6 +386,7 @@ impl FreeObject {
             ObjectKind::Knife => p.x < -len / 2.0 + 0.11,
             ObjectKind::Spoon => p.x < len / 2.0 - 0.045,
             ObjectKind::Ladle => p.x < len / 2.0 - 0.08,
+            ObjectKind::Spatula => p.x < len / 2.0 - SPATULA_BLADE,
             ObjectKind::Pan => p.y > self.radius,
             ObjectKind::Bag => p.z > h - 0.06,
             ObjectKind::Bowl | ObjectKind::Pot => p.z > 0.6 * h,
@@ -389,7 +415,7 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
-    const ALL: [ObjectKind; 13] = [
+    const ALL: [ObjectKind; 14] = [
         ObjectKind::Bowl,
         ObjectKind::Cup,
         ObjectKind::Can,
@@ -399,6 +425,7 @@ mod tests {
         ObjectKind::Bag,
         ObjectKind::Knife,
         ObjectKind::Ladle,
+        ObjectKind::Spatula,
         ObjectKind::Pot,
         ObjectKind::Pan,
         ObjectKind::Tofu,

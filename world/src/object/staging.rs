@@ -177,6 +177,9 @@ fn held_kinds(skill: ObjectSkill) -> &'static [ObjectKind] {
     }
 }
 
+/// The widest handle of the usual stirring tools (the ladle's), metres.
+const STIRRING_HANDLE: f64 = 0.016;
+
 /// What stands beside the held object, if anything.
 fn companion_kinds(skill: ObjectSkill) -> &'static [ObjectKind] {
     match skill {
@@ -191,7 +194,26 @@ impl ObjectStage {
     /// A random staging of `skill` on `area`. The objects face the person (at +y); the
     /// companion stands 20–35 cm to the left or right of the held object.
     pub fn random<R: Rng + ?Sized>(rng: &mut R, skill: ObjectSkill, area: &StageArea) -> Self {
-        let held_kind = *held_kinds(skill).choose(rng).unwrap_or(&ObjectKind::Cup);
+        Self::random_for_jaws(rng, skill, area, 0.0)
+    }
+
+    /// [`ObjectStage::random`] for a gripper whose jaws close no narrower than `narrowest`
+    /// (metres): where the skill's usual objects are all too thin for such jaws and a real one
+    /// of the same use is wide enough, that one is held instead. So a stirring robot with
+    /// jaws that stop at 30 mm (WidowX) takes a wooden spatula with a 34–38 mm handle, not a
+    /// spoon (12 mm) or a ladle (16 mm). Other skills keep their objects; those too thin for
+    /// the jaws are left to the caller's fit check.
+    pub fn random_for_jaws<R: Rng + ?Sized>(
+        rng: &mut R,
+        skill: ObjectSkill,
+        area: &StageArea,
+        narrowest: f64,
+    ) -> Self {
+        let kinds = match skill {
+            ObjectSkill::Stirring if narrowest > STIRRING_HANDLE => &[ObjectKind::Spatula],
+            _ => held_kinds(skill),
+        };
+        let held_kind = *kinds.choose(rng).unwrap_or(&ObjectKind::Cup);
         let held = FreeObject::random(rng, held_kind);
         let companion = companion_kinds(skill)
             .choose(rng)
@@ -396,6 +418,41 @@ fn stir_motion<R: Rng + ?Sized>(
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn narrow_jaws_stir_with_a_wide_handled_spatula_and_wide_jaws_keep_the_usual_tools() {
+        let area = StageArea {
+            x: [0.1, 1.9],
+            y: [-0.3, -0.12],
+            z: 0.9,
+        };
+        for seed in 0..20 {
+            let draw = |narrowest: f64| {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                ObjectStage::random_for_jaws(&mut rng, ObjectSkill::Stirring, &area, narrowest)
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let usual = ObjectStage::random(&mut rng, ObjectSkill::Stirring, &area);
+            assert_eq!(draw(0.0), usual, "jaws that close fully change nothing");
+            assert!(matches!(
+                usual.held.object.kind,
+                ObjectKind::Spoon | ObjectKind::Ladle
+            ));
+            let narrow = draw(0.03);
+            assert_eq!(narrow.held.object.kind, ObjectKind::Spatula);
+            // The handle, across the jaws (object y), is wider than the 30 mm jaws.
+            let object = &narrow.held.object;
+            let width = object
+                .mesh
+                .positions
+                .iter()
+                .filter(|p| object.graspable(p))
+                .map(|p| p.y)
+                .fold([f64::MAX, f64::MIN], |[lo, hi], y| [lo.min(y), hi.max(y)]);
+            assert!(width[1] - width[0] >= 0.034, "{width:?}");
+            assert!(matches!(narrow.motion, ObjectMotion::Stir { .. }));
+        }
+    }
 
     #[test]
     fn no_staged_path_takes_the_held_object_through_the_counter() {

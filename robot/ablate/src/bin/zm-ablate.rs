@@ -16,8 +16,9 @@ use zm_robot::sim::skill_from_task;
 #[derive(Parser)]
 #[command(name = "zm-ablate", version)]
 struct Cli {
-    /// Skills, comma-separated (the synthetic ones: slide_opening, slide_closing,
-    /// hinge_opening, hinge_closing).
+    /// Skills, comma-separated: any of the nine (slide_opening, slide_closing, hinge_opening,
+    /// hinge_closing, pouring, picking, placing, cutting, stirring). The paper ablates on
+    /// pouring.
     #[arg(
         long,
         value_delimiter = ',',
