@@ -302,11 +302,8 @@ pub fn evaluate(
                 if unstaged.len() < trials.max(1) =>
             {
                 let reason = source.to_string();
-                let mut meta = BTreeMap::new();
-                meta.insert("task".into(), episode.skill.name().to_string());
-                meta.insert("outcome".into(), "unstaged".to_string());
+                let mut meta = trial_metadata(episode, "unstaged".into(), seed_k);
                 meta.insert("reason".into(), reason.clone());
-                meta.insert("seed".into(), seed_k.to_string());
                 log.finish(meta)?;
                 unstaged.push(UnstagedTrial {
                     trial,
@@ -319,13 +316,7 @@ pub fn evaluate(
             Err(source) => return Err(EvalError::Setup { trial, source }),
         };
         let outcome = attribute(&report, &sim.target_in_camera(true));
-        let mut meta = BTreeMap::new();
-        meta.insert("task".into(), episode.skill.name().to_string());
-        meta.insert("checkpoint".into(), episode.policy.checkpoint());
-        meta.insert("policy".into(), episode.policy.name());
-        meta.insert("outcome".into(), outcome.label());
-        meta.insert("seed".into(), trial_seed_used.to_string());
-        log.finish(meta)?;
+        log.finish(trial_metadata(episode, outcome.label(), trial_seed_used))?;
         results.push(TrialResult {
             trial,
             seed: trial_seed_used,
@@ -338,6 +329,17 @@ pub fn evaluate(
         trial += 1;
     }
     Ok(summarize(episode, seed, results, unstaged))
+}
+
+/// The `episode` metadata record of a trial's log.
+fn trial_metadata(episode: &SimEpisode, outcome: String, seed: u64) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("task".to_string(), episode.skill.name().to_string()),
+        ("checkpoint".to_string(), episode.policy.checkpoint()),
+        ("policy".to_string(), episode.policy.name()),
+        ("outcome".to_string(), outcome),
+        ("seed".to_string(), seed.to_string()),
+    ])
 }
 
 fn summarize(

@@ -33,7 +33,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use zm_core::pose::Pose;
 
-use super::cloud::SceneCloud;
+use super::cloud::{SceneCloud, scatter};
 use super::support::{SUPPORT_TOLERANCE, SupportPlane};
 use super::{GraspCandidate, GraspOrigin, GraspSource, GraspSourceError};
 use crate::gripper::{GripperGeometry, TcpBox};
@@ -103,17 +103,8 @@ impl AntipodalSampler {
         if near.len() < 4 {
             return None;
         }
-        let mean = near
-            .iter()
-            .map(|&i| cloud.points[i].coords)
-            .sum::<Vector3<f64>>()
-            / near.len() as f64;
-        let mut cov = Matrix3::zeros();
-        for &i in &near {
-            let d = cloud.points[i].coords - mean;
-            cov += d * d.transpose();
-        }
-        let eig = cov.symmetric_eigen();
+        let points: Vec<Point3<f64>> = near.iter().map(|&i| cloud.points[i]).collect();
+        let (_, eig) = scatter(&points)?;
         let k = eig.eigenvalues.imax();
         let v: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
         (v - approach * v.dot(approach)).try_normalize(1e-9)
@@ -339,16 +330,7 @@ fn inside(b: &TcpBox, p: &Point3<f64>) -> bool {
 
 /// The unit direction of largest spread of `points`.
 fn principal_axis(points: &[Point3<f64>]) -> Option<Vector3<f64>> {
-    if points.len() < 3 {
-        return None;
-    }
-    let mean = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64;
-    let mut cov = Matrix3::zeros();
-    for p in points {
-        let d = p.coords - mean;
-        cov += d * d.transpose();
-    }
-    let eig = cov.symmetric_eigen();
+    let (_, eig) = scatter(points)?;
     let k = eig.eigenvalues.imax();
     Some(eig.eigenvectors.column(k).into_owned())
 }

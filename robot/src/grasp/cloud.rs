@@ -3,7 +3,7 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{Point2, Point3, Vector3};
+use nalgebra::{Matrix3, Point2, Point3, SymmetricEigen, U3, Vector3};
 use zm_core::camera::Intrinsics;
 
 use crate::robot::CameraFrame;
@@ -127,6 +127,21 @@ impl SceneCloud {
         }
         out
     }
+}
+
+/// The mean of `points` and the eigen-decomposition of their scatter matrix: the directions of
+/// largest and smallest spread. `None` for fewer than 3 points.
+pub fn scatter(points: &[Point3<f64>]) -> Option<(Point3<f64>, SymmetricEigen<f64, U3>)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mean = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64;
+    let mut cov = Matrix3::zeros();
+    for p in points {
+        let d = p.coords - mean;
+        cov += d * d.transpose();
+    }
+    Some((Point3::from(mean), cov.symmetric_eigen()))
 }
 
 /// The normal at pixel (x, y) from differences `s` pixels apart to the neighbours on the same

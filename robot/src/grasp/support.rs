@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use zm_core::pose::Pose;
 
-use super::cloud::SceneCloud;
+use super::cloud::{SceneCloud, scatter};
 use crate::gripper::TcpBox;
 
 /// A point this close to the plane lies on it, metres.
@@ -105,23 +105,11 @@ impl SupportPlane {
     /// The plane of least squared distance to the points `indices` (the covariance's smallest
     /// eigenvector through their mean).
     fn least_squares(cloud: &SceneCloud, indices: &[usize]) -> Option<SupportPlane> {
-        if indices.len() < 3 {
-            return None;
-        }
-        let mean = indices
-            .iter()
-            .map(|&i| cloud.points[i].coords)
-            .sum::<Vector3<f64>>()
-            / indices.len() as f64;
-        let mut cov = nalgebra::Matrix3::zeros();
-        for &i in indices {
-            let d = cloud.points[i].coords - mean;
-            cov += d * d.transpose();
-        }
-        let eig = cov.symmetric_eigen();
+        let points: Vec<Point3<f64>> = indices.iter().map(|&i| cloud.points[i]).collect();
+        let (mean, eig) = scatter(&points)?;
         let k = eig.eigenvalues.imin();
         let n: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
-        Self::through(&Point3::from(mean), &n)
+        Self::through(&mean, &n)
     }
 }
 
