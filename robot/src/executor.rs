@@ -17,7 +17,7 @@ use crate::frames::Retargeting;
 use crate::grasp::affordance::lift_pixel;
 use crate::grasp::{
     Affordance, GraspCandidate, GraspSource, SceneCloud, SceneCollider, SelectionMode,
-    SupportPlane, closest_equivalent, select_grasp,
+    closest_equivalent, select_grasp,
 };
 use crate::gripper::GripperGeometry;
 use crate::log::EpisodeLog;
@@ -358,7 +358,7 @@ impl<'a> Executor<'a> {
             }
         };
         // The surface the object rests on: grasps may touch it, the approach may not pass it.
-        let support = cloud.as_ref().and_then(|(c, _)| SupportPlane::fit(c));
+        let support = cloud.as_ref().and_then(|(c, _)| c.support());
         let candidates = match &cloud {
             None => Vec::new(),
             Some((cloud, focus)) => match grasps.propose(cloud, focus.as_ref()) {

@@ -364,7 +364,7 @@ impl GraspSource for AntipodalSampler {
         cloud: &SceneCloud,
         focus: Option<&Point3<f64>>,
     ) -> Result<Vec<GraspCandidate>, GraspSourceError> {
-        let support = SupportPlane::fit(cloud);
+        let support = cloud.support();
         // Seeds on the support never give a grasp.
         let with_normal = (0..cloud.len()).filter(|&i| {
             cloud.normals[i].is_some()

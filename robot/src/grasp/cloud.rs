@@ -2,10 +2,12 @@
 //! neighbour queries.
 
 use std::collections::HashMap;
+use std::sync::OnceLock;
 
 use nalgebra::{Matrix3, Point2, Point3, SymmetricEigen, U3, Vector3};
 use zm_core::camera::Intrinsics;
 
+use super::support::SupportPlane;
 use crate::robot::CameraFrame;
 
 /// Points (camera frame) seen by the camera, with unit normals facing the camera where the
@@ -18,6 +20,8 @@ pub struct SceneCloud {
     pub pixels: Vec<[u32; 2]>,
     cell: f64,
     grid: HashMap<[i32; 3], Vec<usize>>,
+    /// The support plane, fitted once on first use (the sampler and the approach share it).
+    support: OnceLock<Option<SupportPlane>>,
 }
 
 /// Two depths belong to one surface when they differ by less than this fraction.
@@ -53,6 +57,7 @@ impl SceneCloud {
             pixels: Vec::new(),
             cell: 0.03,
             grid: HashMap::new(),
+            support: OnceLock::new(),
         };
         for y in (0..depth.height).step_by(stride as usize) {
             for x in (0..depth.width).step_by(stride as usize) {
@@ -78,6 +83,7 @@ impl SceneCloud {
             pixels: Vec::new(),
             cell: 0.03,
             grid: HashMap::new(),
+            support: OnceLock::new(),
         };
         for (p, n) in points.into_iter().zip(normals) {
             cloud.push(p, n, [0, 0]);
@@ -95,6 +101,11 @@ impl SceneCloud {
         self.points.push(p);
         self.normals.push(normal);
         self.pixels.push(pixel);
+    }
+
+    /// The surface the objects rest on ([`SupportPlane::fit`]), computed on the first call.
+    pub fn support(&self) -> Option<SupportPlane> {
+        *self.support.get_or_init(|| SupportPlane::fit(self))
     }
 
     pub fn len(&self) -> usize {

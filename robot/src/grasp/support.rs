@@ -60,7 +60,8 @@ impl SupportPlane {
     /// The dominant plane of `cloud`: each hypothesis is a sampled point with its normal; the
     /// one with most points within [`SUPPORT_BAND`] whose normals agree wins, refitted to those
     /// points by least squares. `None` when no plane holds a quarter of the cloud. The draws
-    /// are seeded by a constant, so every user of one cloud finds the same plane.
+    /// are seeded by a constant, so a cloud always gives the same plane; users call
+    /// [`SceneCloud::support`], which fits it once.
     pub fn fit(cloud: &SceneCloud) -> Option<SupportPlane> {
         let with_normal: Vec<usize> = (0..cloud.len())
             .filter(|&i| cloud.normals[i].is_some())
