@@ -14,6 +14,7 @@ use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::Path;
 
+pub mod fuzz;
 #[cfg(feature = "parity")]
 pub mod parity;
 
@@ -97,6 +98,13 @@ pub fn summary(log: &str) -> String {
         isas.into_iter().collect::<Vec<_>>().join(", ")
     };
     format!("{skipped}; ISA paths run: {ran}")
+}
+
+/// The fuzz targets' report lines in a log ([`fuzz::run`] writes them), in the order they ran.
+pub fn fuzz_lines(log: &str) -> Vec<&str> {
+    log.lines()
+        .filter_map(|line| line.strip_prefix("fuzz\t"))
+        .collect()
 }
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
-//! `zm-test-log FILE`: prints the closing line of a test run's skip and ISA log.
+//! `zm-test-log FILE`: prints the closing line of a test run's skip and ISA log, then each fuzz
+//! target's figures.
 
 fn main() -> std::process::ExitCode {
     let Some(path) = std::env::args_os().nth(1) else {
@@ -8,5 +9,8 @@ fn main() -> std::process::ExitCode {
     // No file means nothing was recorded: no test skipped and none reported an ISA.
     let log = std::fs::read_to_string(&path).unwrap_or_default();
     println!("{}", zm_test_support::summary(&log));
+    for line in zm_test_support::fuzz_lines(&log) {
+        println!("{line}");
+    }
     std::process::ExitCode::SUCCESS
 }
