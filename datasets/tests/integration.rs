@@ -6,3 +6,4 @@ mod expected_qpos;
 mod fuzz_epic;
 mod fuzz_hands;
 mod synth_curate;
+mod taxonomy_epic_rows;

@@ -88,16 +88,39 @@ pub fn select_clips(
     let nouns = classes("EPIC_100_noun_classes.csv")?;
     let mut by_skill: BTreeMap<Skill, Vec<Narration>> = BTreeMap::new();
     for n in narrations {
-        let mut verb_keys = vec![n.verb.as_str()];
-        verb_keys.extend(verbs.get(&n.verb_class).map(|c| c.key.as_str()));
-        let mut noun_keys = vec![n.noun.as_str()];
-        noun_keys.extend(nouns.get(&n.noun_class).map(|c| c.key.as_str()));
-        noun_keys.extend(n.all_nouns.iter().map(String::as_str));
-        if let Some(skill) = taxonomy.classify(&verb_keys, &noun_keys) {
+        if let Some(skill) = classify_row(taxonomy, &n, &verbs, &nouns) {
             by_skill.entry(skill).or_default().push(n);
         }
     }
     Ok(by_skill)
+}
+
+/// The skill of one annotation row: its verb word and verb class key; its main noun (the `noun`
+/// word and class key) before the other nouns of `all_nouns` and their class keys.
+pub fn classify_row(
+    taxonomy: &Taxonomy,
+    n: &Narration,
+    verbs: &BTreeMap<u32, ClassEntry>,
+    nouns: &BTreeMap<u32, ClassEntry>,
+) -> Option<Skill> {
+    let mut verb_keys = vec![n.verb.as_str()];
+    verb_keys.extend(verbs.get(&n.verb_class).map(|c| c.key.as_str()));
+    let mut main = vec![n.noun.as_str()];
+    main.extend(nouns.get(&n.noun_class).map(|c| c.key.as_str()));
+    let mut others: Vec<&str> = n
+        .all_nouns
+        .iter()
+        .map(String::as_str)
+        .filter(|w| *w != n.noun)
+        .collect();
+    others.extend(
+        n.all_noun_classes
+            .iter()
+            .filter(|&&c| c != n.noun_class)
+            .filter_map(|c| nouns.get(c))
+            .map(|c| c.key.as_str()),
+    );
+    taxonomy.classify(&verb_keys, &main, &others)
 }
 
 /// Curates `skill` (or, with `None`, every skill found, each into `out/<skill>`).

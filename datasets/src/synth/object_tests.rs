@@ -167,7 +167,7 @@ fn the_held_object_is_in_the_image_and_narrated_as_its_skill() {
         let verb_key = key(w.verb_class, &verbs).expect("a verb class");
         let noun_key = key(w.noun_class, &nouns).expect("a noun class");
         assert_eq!(
-            taxonomy.classify(&[w.verb, &verb_key], &[w.noun, &noun_key]),
+            taxonomy.classify(&[w.verb, &verb_key], &[w.noun, &noun_key], &[]),
             Some(Skill::from(skill)),
             "{w:?}"
         );

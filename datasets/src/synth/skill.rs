@@ -317,7 +317,7 @@ mod tests {
                 let verbs = [words.verb, verb_key.as_ref().map_or("", |c| c.key.as_str())];
                 let nouns = [words.noun, noun_key.as_ref().map_or("", |c| c.key.as_str())];
                 assert_eq!(
-                    taxonomy.classify(&verbs, &nouns),
+                    taxonomy.classify(&verbs, &nouns, &[]),
                     Some(skill.into()),
                     "{words:?}"
                 );

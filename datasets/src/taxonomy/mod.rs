@@ -132,12 +132,22 @@ impl Taxonomy {
         Self::from_toml(&text, path)
     }
 
-    /// The skill a narration belongs to, if any (first match in skill order).
-    pub fn classify(&self, verbs: &[&str], nouns: &[&str]) -> Option<Skill> {
-        self.skills
-            .iter()
-            .find(|(_, rule)| rule.matches(verbs, nouns))
-            .map(|(s, _)| *s)
+    /// The skill a narration belongs to, if any. `main_nouns` are the narration's own noun (EPIC's
+    /// `noun` column and its class key); `other_nouns` the rest of `all_nouns`. The main noun is
+    /// tried first, over every skill in order, and only then the others: the object acted on
+    /// decides, so "open drawer" that also names a cupboard stays a drawer.
+    pub fn classify(
+        &self,
+        verbs: &[&str],
+        main_nouns: &[&str],
+        other_nouns: &[&str],
+    ) -> Option<Skill> {
+        [main_nouns, other_nouns].into_iter().find_map(|nouns| {
+            self.skills
+                .iter()
+                .find(|(_, rule)| rule.matches(verbs, nouns))
+                .map(|(s, _)| *s)
+        })
     }
 
     pub fn rule(&self, skill: Skill) -> Option<&SkillRule> {
@@ -161,23 +171,23 @@ mod tests {
     fn slide_is_drawer_and_hinge_is_cupboard() {
         let t = Taxonomy::default_mapping();
         assert_eq!(
-            t.classify(&["open"], &["drawer"]),
+            t.classify(&["open"], &["drawer"], &[]),
             Some(Skill::SlideOpening)
         );
         assert_eq!(
-            t.classify(&["close"], &["drawer"]),
+            t.classify(&["close"], &["drawer"], &[]),
             Some(Skill::SlideClosing)
         );
         assert_eq!(
-            t.classify(&["open"], &["cupboard"]),
+            t.classify(&["open"], &["cupboard"], &[]),
             Some(Skill::HingeOpening)
         );
         assert_eq!(
-            t.classify(&["close"], &["fridge"]),
+            t.classify(&["close"], &["fridge"], &[]),
             Some(Skill::HingeClosing)
         );
-        assert_eq!(t.classify(&["pour"], &["water"]), Some(Skill::Pouring));
-        assert_eq!(t.classify(&["wash"], &["plate"]), None);
+        assert_eq!(t.classify(&["pour"], &["water"], &[]), Some(Skill::Pouring));
+        assert_eq!(t.classify(&["wash"], &["plate"], &[]), None);
     }
 
     #[test]
