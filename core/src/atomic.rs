@@ -3,7 +3,8 @@
 //!
 //! - A file is written to a temporary sibling (same folder, so same file system), flushed to
 //!   disk, and renamed over its target ([`write_atomically`], [`write_bytes`]).
-//! - A directory is filled beside its target and swapped in through a `.NAME.prev` aside
+//! - A directory is filled beside its target, its files flushed to disk ([`sync_tree`]), and
+//!   swapped in through a `.NAME.prev` aside
 //!   ([`write_dir_atomic`], [`replace_dir`]); [`recover_dir`] restores the aside if a kill fell
 //!   between the two renames, and clears temporaries that a killed writer left.
 //!
@@ -38,6 +39,18 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> io::Result<()> {
     write_atomically(path, |w| w.write_all(bytes))
 }
 
+/// Moves the file `tmp`, written in full by a writer that streamed into it over time (an
+/// episode log, filled for minutes rather than in one call as [`write_atomically`] does), to
+/// `path`: syncs its data, renames it over `path` and syncs the folder, so the new name and
+/// its content survive a power cut. `tmp` should be a [`sibling`] of `path`, on the same file
+/// system.
+pub fn publish(tmp: &Path, path: &Path) -> io::Result<()> {
+    File::open(tmp)?.sync_all()?;
+    std::fs::rename(tmp, path)?;
+    sync_dir(parent(path));
+    Ok(())
+}
+
 /// A fresh hidden path next to `path`: `.NAME.TAG-PID-NANOS`.
 pub fn sibling(path: &Path, tag: &str) -> PathBuf {
     let nanos = std::time::SystemTime::now()
@@ -67,10 +80,28 @@ where
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e);
     }
-    replace_dir(&tmp, dir).map_err(|e| {
-        let _ = std::fs::remove_dir_all(&tmp);
-        E::from(e)
-    })
+    sync_tree(&tmp)
+        .and_then(|()| replace_dir(&tmp, dir))
+        .map_err(|e| {
+            let _ = std::fs::remove_dir_all(&tmp);
+            E::from(e)
+        })
+}
+
+/// Flushes every file under `dir` to disk, then the folders' entries, so a directory about to
+/// be renamed into place holds its data and not only its names after a power cut. Call it on a
+/// staging directory before [`replace_dir`]; [`write_dir_atomic`] does.
+pub fn sync_tree(dir: &Path) -> io::Result<()> {
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            sync_tree(&path)?;
+        } else {
+            File::open(&path)?.sync_all()?;
+        }
+    }
+    sync_dir(dir);
+    Ok(())
 }
 
 /// Moves the complete directory `staging` to `dir`. An existing `dir` is first renamed to its
@@ -172,6 +203,22 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"first");
         let leftovers = std::fs::read_dir(dir.path()).unwrap().count();
         assert_eq!(leftovers, 1, "the temporary file is removed");
+    }
+
+    #[test]
+    fn a_published_file_replaces_its_target_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("log.mcap");
+        std::fs::write(&path, "old").unwrap();
+        let tmp = sibling(&path, "tmp");
+        std::fs::write(&tmp, "new").unwrap();
+        publish(&tmp, &path).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        assert!(
+            publish(&tmp, &path).is_err(),
+            "a missing temporary is an error"
+        );
     }
 
     #[test]

@@ -39,7 +39,9 @@ pub fn save(dir: &Path, meta: &CheckpointMeta, policy: &Network) -> Result<(), C
     }
     let tmp = atomic::sibling(dir, "tmp");
     std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    // Flushed before the rename: a checkpoint that is published is on disk, not only named.
     let written = write_files(&tmp, meta, policy)
+        .and_then(|()| atomic::sync_tree(&tmp).map_err(io_err(&tmp)))
         .and_then(|()| atomic::replace_dir(&tmp, dir).map_err(io_err(dir)));
     if written.is_err() {
         let _ = std::fs::remove_dir_all(&tmp);
