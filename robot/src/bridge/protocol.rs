@@ -1,14 +1,21 @@
 //! The bridge protocol, version 1: line-delimited JSON over one TCP connection.
 //!
-//! Every message is one JSON object on one line (UTF-8, `\n`-terminated), with a `type` field.
-//! The client (`zm-robot`) connects; the server drives the arm.
+//! Every message is one JSON object on one line (UTF-8, `\n`-terminated, at most 1 MiB with the
+//! newline), with a `type` field. The client (`zm-robot`) connects; the server drives the arm
+//! and serves one client at a time (another connection gets `error` "busy: another client is
+//! connected" and is closed).
 //!
 //! 1. **Handshake.** The client's first line is
 //!    `{"type":"hello","protocol":1,"token":"<shared token>"}`. The server answers
 //!    `{"type":"welcome","protocol":1,"arm":"franka_panda","dof":7}` or an `error` and closes.
-//!    The token is a secret both sides are configured with; a server must refuse a wrong one.
-//! 2. **Requests.** Each later client line carries an `id` (u64, increasing) and the server
-//!    answers each with exactly one line carrying the same `id`, in order:
+//!    The token is a secret both sides are configured with; a server must refuse a wrong one
+//!    (the reference server compares it in constant time) and must not touch the arm, not even
+//!    to stop it, for a client that has not shaken hands.
+//! 2. **Requests.** Each later client line carries an `id` (u64, strictly increasing) and the
+//!    server answers each with exactly one line carrying the same `id`, in order. A repeated or
+//!    decreasing id, a line that is not a valid request, one over 1 MiB, one cut off by the end
+//!    of the stream, or no complete line within the server's idle timeout gets an `error` (when
+//!    a reply is still possible) and ends the connection:
 //!
 //!    | request | reply |
 //!    |---|---|
@@ -25,7 +32,8 @@
 //!    - `error`: `{"id":..,"type":"error","message":".."}` for a refused or failed request.
 //!
 //!    `POSE` is `{"translation":[x,y,z],"quaternion_wxyz":[w,x,y,z]}`, the TCP in the base frame
-//!    (metres). Joint values are radians.
+//!    (metres). Joint values are radians. A motion's `duration_s` lies within 0 to 60 s; the
+//!    server refuses any other (an `error` reply, and the arm stopped, as for any failure).
 //! 3. **Stopping.** The server must stop the arm when it receives `stop`, when the connection
 //!    closes or breaks, and when a request fails. The client stops (and refuses every later
 //!    command) when a reply is late, malformed or out of order, or the connection drops; it

@@ -1,35 +1,75 @@
 //! A reference bridge server: serves any [`Robot`] over one connection, following the rules of
 //! [`super::protocol`]. Real drivers can wrap their arm in a `Robot` and use it as is, or mirror
 //! it in their own language; the tests serve a [`SimRobot`](crate::sim::SimRobot) with it.
+//! [`super::listener`] accepts connections and serves them one at a time with it.
+//!
+//! The server trusts nothing it reads: a line must be a complete, `\n`-terminated JSON request
+//! of at most [`MAX_LINE`] bytes that arrives within the idle timeout, the first one must carry
+//! the token, and request ids must increase. Anything else ends the connection, and the robot
+//! only ever sees requests that passed all of these checks.
 
 use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
-use std::time::Duration;
+use std::net::{Shutdown, TcpStream};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::time::{Duration, Instant};
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 use image::codecs::jpeg::JpegEncoder;
+use subtle::ConstantTimeEq;
 
 use super::protocol::{
     ClientMessage, PROTOCOL_VERSION, ServerMessage, WireGripperCommand, WirePose,
 };
 use crate::robot::{GripperCommand, Robot, RobotError, RobotState};
 
-const MAX_LINE: u64 = 1 << 20;
+/// The longest request line accepted, newline included (requests are small; this bounds what a
+/// client can make the server buffer).
+pub const MAX_LINE: usize = 1 << 20;
+
+/// The longest motion a request may ask for, seconds. The executor's steps take a fraction of a
+/// second; a longer request is a client bug, and a huge one would overflow a robot's clock.
+pub const MAX_MOTION_S: f64 = 60.0;
+
+/// How long a connection that ends with an error reply is drained before it is dropped, so the
+/// reply is not lost to a TCP reset over unread input. Capped by the idle timeout.
+pub(super) const LINGER: Duration = Duration::from_secs(1);
+/// The most bytes drained from such a connection.
+const DRAIN_LIMIT: usize = 4 << 20;
 
 /// Why a served connection ended. In every case but `Refused` the robot was stopped.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ServeEnd {
     /// The client closed the connection.
     Disconnected,
-    /// The connection broke or went silent for longer than the idle timeout.
+    /// The connection broke (an I/O error).
     Broken(String),
-    /// The handshake failed (wrong token or protocol); the robot was never commanded.
+    /// The client broke the protocol after the handshake: a malformed, oversized or cut-off
+    /// line, or a request id that did not increase.
+    Violation(String),
+    /// No complete request arrived within the idle timeout.
+    TimedOut,
+    /// The handshake failed (wrong token or protocol, or no valid hello in time); the robot
+    /// was never commanded, not even stopped, so an unauthenticated client cannot touch it.
     Refused(String),
 }
 
-/// Serves `robot` to the client on `stream` until the connection ends, then stops the robot.
-/// `idle_timeout` bounds the silence between two requests.
+/// What a served connection needs to know.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServeConfig {
+    /// The shared secret every client's hello must carry. An empty token refuses everyone.
+    pub token: String,
+    /// The arm's name announced in the welcome (`franka_panda`).
+    pub arm: String,
+    /// The arm's joint count announced in the welcome.
+    pub dof: usize,
+    /// The longest a client may take to send one complete request line.
+    pub idle_timeout: Duration,
+}
+
+/// Serves `robot` to the client on `stream` until the connection ends, then stops the robot
+/// (unless the client never shook hands). `idle_timeout` bounds the time a client may take to
+/// send one complete request.
 pub fn serve_connection(
     stream: TcpStream,
     robot: &mut dyn Robot,
@@ -38,93 +78,271 @@ pub fn serve_connection(
     dof: usize,
     idle_timeout: Duration,
 ) -> ServeEnd {
-    let end = serve(stream, robot, token, arm, dof, idle_timeout);
+    let config = ServeConfig {
+        token: token.to_string(),
+        arm: arm.to_string(),
+        dof,
+        idle_timeout,
+    };
+    serve_session(&stream, robot, &config, || {})
+}
+
+/// [`serve_connection`] on a borrowed stream. `release` runs once the robot is stopped and
+/// before the client can see the end (the last reply, or the close), so a listener can take
+/// the next client as soon as this one knows it is done.
+pub(crate) fn serve_session(
+    stream: &TcpStream,
+    robot: &mut dyn Robot,
+    config: &ServeConfig,
+    release: impl FnOnce(),
+) -> ServeEnd {
+    // A robot that panics (a driver bug) ends the session like a broken connection: the arm
+    // is stopped, the client told, and a listener goes on to the next client.
+    let (end, last_reply) = catch_unwind(AssertUnwindSafe(|| serve(stream, robot, config)))
+        .unwrap_or_else(|payload| {
+            let why = format!("the robot failed: {}", panic_message(payload.as_ref()));
+            (ServeEnd::Broken(why.clone()), Some(error_line(why)))
+        });
     if !matches!(end, ServeEnd::Refused(_)) {
-        let _ = robot.stop(&format!("bridge connection ended: {end:?}"));
+        let reason = format!("bridge connection ended: {end:?}");
+        let _ = catch_unwind(AssertUnwindSafe(|| robot.stop(&reason)));
+    }
+    release();
+    if let Some(reply) = last_reply {
+        let _ = send(stream, &reply);
+        close_gracefully(stream, config.idle_timeout.min(LINGER));
     }
     end
 }
 
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "a panic".into())
+}
+
+/// An `error` line without a request id.
+pub(super) fn error_line(message: String) -> ServerMessage {
+    ServerMessage::Error { id: None, message }
+}
+
+pub(super) fn send(mut stream: &TcpStream, m: &ServerMessage) -> std::io::Result<()> {
+    let mut line = serde_json::to_string(m).map_err(std::io::Error::other)?;
+    line.push('\n');
+    stream.write_all(line.as_bytes())
+}
+
+/// Sends the end of the stream, then reads (and drops) what the client still sends for a
+/// moment, so closing does not reset the connection before the client has read the last reply.
+pub(super) fn close_gracefully(mut stream: &TcpStream, linger: Duration) {
+    let _ = stream.shutdown(Shutdown::Write);
+    let deadline = Instant::now() + linger;
+    let mut sink = [0u8; 8192];
+    let mut drained = 0;
+    while drained < DRAIN_LIMIT {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() || stream.set_read_timeout(Some(left)).is_err() {
+            return;
+        }
+        match stream.read(&mut sink) {
+            Ok(0) | Err(_) => return,
+            Ok(n) => drained += n,
+        }
+    }
+}
+
+/// One attempt at reading a request line.
+enum LineRead {
+    /// A complete line, newline included, is in the buffer.
+    Line,
+    /// The client closed the connection between two lines.
+    Closed,
+    /// The client closed the connection in the middle of a line.
+    CutOff,
+    /// No newline within [`MAX_LINE`] bytes.
+    Oversized,
+    TimedOut,
+    Failed(std::io::Error),
+}
+
+/// Reads one `\n`-terminated line of at most [`MAX_LINE`] bytes into `line`, which must arrive
+/// whole within `timeout` (a per-read timeout alone would let a client trickle a byte at a time
+/// and hold the arm's connection for ever).
+fn read_line(
+    reader: &mut BufReader<&TcpStream>,
+    line: &mut Vec<u8>,
+    timeout: Duration,
+) -> LineRead {
+    line.clear();
+    // A timeout too long to add to the clock (`Duration::MAX`) is no deadline.
+    let deadline = Instant::now().checked_add(timeout);
+    loop {
+        if reader.buffer().is_empty() {
+            let left = deadline.map_or(timeout, |d| d.saturating_duration_since(Instant::now()));
+            if left.is_zero() {
+                return LineRead::TimedOut;
+            }
+            if let Err(e) = reader.get_ref().set_read_timeout(Some(left)) {
+                return LineRead::Failed(e);
+            }
+        }
+        let available = match reader.fill_buf() {
+            Ok(bytes) => bytes,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                return LineRead::TimedOut;
+            }
+            Err(e) => return LineRead::Failed(e),
+        };
+        if available.is_empty() {
+            return if line.is_empty() {
+                LineRead::Closed
+            } else {
+                LineRead::CutOff
+            };
+        }
+        let room = MAX_LINE - line.len();
+        match available.iter().position(|&b| b == b'\n') {
+            Some(i) if i < room => {
+                line.extend_from_slice(&available[..=i]);
+                reader.consume(i + 1);
+                return LineRead::Line;
+            }
+            _ => {
+                let take = available.len().min(room);
+                line.extend_from_slice(&available[..take]);
+                reader.consume(take);
+                if line.len() >= MAX_LINE {
+                    return LineRead::Oversized;
+                }
+            }
+        }
+    }
+}
+
+/// Whether `given` is the server's token. The bytes are compared in constant time, so the
+/// time a refusal takes says nothing about how much of a guess was right; only a length
+/// mismatch is decided early, and it is a refusal too. An empty server token matches nothing.
+fn token_matches(given: &str, expected: &str) -> bool {
+    let equal: bool = given.as_bytes().ct_eq(expected.as_bytes()).into();
+    equal & !expected.is_empty()
+}
+
+/// The id of a request (`None` for a hello, which has none).
+fn request_id(m: &ClientMessage) -> Option<u64> {
+    match m {
+        ClientMessage::Hello { .. } => None,
+        ClientMessage::GetState { id }
+        | ClientMessage::MoveJoints { id, .. }
+        | ClientMessage::MoveTcp { id, .. }
+        | ClientMessage::Gripper { id, .. }
+        | ClientMessage::Capture { id }
+        | ClientMessage::Stop { id, .. } => Some(*id),
+    }
+}
+
+/// Serves until the connection ends. Returns why, and the reply that tells the client (sent by
+/// the caller after the robot is stopped, so a client that reads it knows the arm is still).
 fn serve(
-    stream: TcpStream,
+    stream: &TcpStream,
     robot: &mut dyn Robot,
-    token: &str,
-    arm: &str,
-    dof: usize,
-    idle_timeout: Duration,
-) -> ServeEnd {
-    let broken = |e: std::io::Error| ServeEnd::Broken(e.to_string());
-    if let Err(e) = stream.set_read_timeout(Some(idle_timeout)) {
+    config: &ServeConfig,
+) -> (ServeEnd, Option<ServerMessage>) {
+    let broken = |e: std::io::Error| (ServeEnd::Broken(e.to_string()), None);
+    // A client that stops reading replies must not block the server for ever either.
+    if let Err(e) = stream.set_write_timeout(Some(config.idle_timeout)) {
         return broken(e);
     }
-    let mut writer = match stream.try_clone() {
-        Ok(w) => w,
-        Err(e) => return broken(e),
-    };
     let mut reader = BufReader::new(stream);
-    let reply = |writer: &mut TcpStream, m: &ServerMessage| -> Result<(), ServeEnd> {
-        let mut line = serde_json::to_string(m).map_err(|e| ServeEnd::Broken(e.to_string()))?;
-        line.push('\n');
-        writer.write_all(line.as_bytes()).map_err(broken)
-    };
+    let mut line = Vec::new();
     let mut handshake_done = false;
+    let mut last_id: Option<u64> = None;
     loop {
-        let mut line = String::new();
-        match Read::take(&mut reader, MAX_LINE).read_line(&mut line) {
-            Ok(0) => return ServeEnd::Disconnected,
-            Ok(_) => {}
-            Err(e) => return broken(e),
-        }
-        let message: ClientMessage = match serde_json::from_str(&line) {
-            Ok(m) => m,
-            Err(e) => {
-                let _ = reply(
-                    &mut writer,
-                    &ServerMessage::Error {
-                        id: None,
-                        message: format!("malformed request: {e}"),
-                    },
-                );
-                return ServeEnd::Broken(format!("malformed request: {e}"));
+        let read = read_line(&mut reader, &mut line, config.idle_timeout);
+        // Before the handshake every failure is a refusal: the robot is not the client's to stop.
+        let end = |why: String| {
+            let reply = error_line(why.clone());
+            if handshake_done {
+                (ServeEnd::Violation(why), Some(reply))
+            } else {
+                (
+                    ServeEnd::Refused(format!("handshake refused: {why}")),
+                    Some(reply),
+                )
             }
         };
+        match read {
+            LineRead::Line => {}
+            LineRead::Closed if handshake_done => return (ServeEnd::Disconnected, None),
+            LineRead::Closed => {
+                return (ServeEnd::Refused("closed before the hello".into()), None);
+            }
+            LineRead::CutOff => return end("request cut off by the end of the stream".into()),
+            LineRead::Oversized => return end("request over 1 MiB".into()),
+            LineRead::TimedOut => {
+                let why = format!(
+                    "idle timeout: no complete request within {:?}",
+                    config.idle_timeout
+                );
+                if handshake_done {
+                    return (ServeEnd::TimedOut, Some(error_line(why)));
+                }
+                return end(why);
+            }
+            LineRead::Failed(e) if handshake_done => return broken(e),
+            LineRead::Failed(e) => return (ServeEnd::Refused(e.to_string()), None),
+        }
+        let message: ClientMessage = match serde_json::from_slice(&line) {
+            Ok(m) => m,
+            Err(e) => return end(format!("malformed request: {e}")),
+        };
         if !handshake_done {
-            match message {
-                ClientMessage::Hello { protocol, token: t }
-                    if protocol == PROTOCOL_VERSION && t == token =>
-                {
+            if let ClientMessage::Hello { protocol, token } = &message {
+                let token_ok = token_matches(token, &config.token);
+                if token_ok & (*protocol == PROTOCOL_VERSION) {
                     handshake_done = true;
                     let welcome = ServerMessage::Welcome {
                         protocol: PROTOCOL_VERSION,
-                        arm: arm.to_string(),
-                        dof,
+                        arm: config.arm.clone(),
+                        dof: config.dof,
                     };
-                    if let Err(end) = reply(&mut writer, &welcome) {
-                        return end;
+                    if let Err(e) = send(stream, &welcome) {
+                        return broken(e);
                     }
                     continue;
                 }
-                _ => {
-                    let why = "handshake refused: wrong token or protocol".to_string();
-                    let _ = reply(
-                        &mut writer,
-                        &ServerMessage::Error {
-                            id: None,
-                            message: why.clone(),
-                        },
-                    );
-                    return ServeEnd::Refused(why);
-                }
             }
+            let why = "handshake refused: wrong token or protocol".to_string();
+            return (ServeEnd::Refused(why.clone()), Some(error_line(why)));
+        }
+        if let Some(id) = request_id(&message) {
+            if let Some(last) = last_id
+                && id <= last
+            {
+                let why = format!("request id {id} does not follow {last}: ids must increase");
+                let reply = ServerMessage::Error {
+                    id: Some(id),
+                    message: why.clone(),
+                };
+                return (ServeEnd::Violation(why), Some(reply));
+            }
+            last_id = Some(id);
         }
         let answer = handle(robot, message);
-        let failed = matches!(answer, ServerMessage::Error { .. });
-        if let Err(end) = reply(&mut writer, &answer) {
-            return end;
-        }
-        if failed {
-            // Protocol rule 3: a failed request stops the arm (the connection stays usable).
+        if matches!(answer, ServerMessage::Error { .. }) {
+            // Protocol rule 3: a failed request stops the arm (the connection stays usable),
+            // before the client hears of the failure.
             let _ = robot.stop("a bridge request failed");
+        }
+        if let Err(e) = send(stream, &answer) {
+            return broken(e);
         }
     }
 }
@@ -140,29 +358,37 @@ fn state_message(id: u64, s: RobotState) -> ServerMessage {
     }
 }
 
+/// A motion's duration must lie within `0..=MAX_MOTION_S` seconds.
+fn check_duration(duration_s: f64) -> Result<(), RobotError> {
+    if (0.0..=MAX_MOTION_S).contains(&duration_s) {
+        Ok(())
+    } else {
+        Err(RobotError::Refused(format!(
+            "duration_s {duration_s} is not within 0 to {MAX_MOTION_S} s"
+        )))
+    }
+}
+
 fn handle(robot: &mut dyn Robot, message: ClientMessage) -> ServerMessage {
     let error = |id: u64, e: RobotError| ServerMessage::Error {
         id: Some(id),
         message: e.to_string(),
     };
     match message {
-        ClientMessage::Hello { .. } => ServerMessage::Error {
-            id: None,
-            message: "already connected".into(),
-        },
+        ClientMessage::Hello { .. } => error_line("already connected".into()),
         ClientMessage::GetState { id } => robot
             .state()
             .map_or_else(|e| error(id, e), |s| state_message(id, s)),
-        ClientMessage::MoveJoints { id, q, duration_s } => robot
-            .move_joints(&q, duration_s)
+        ClientMessage::MoveJoints { id, q, duration_s } => check_duration(duration_s)
+            .and_then(|()| robot.move_joints(&q, duration_s))
             .map_or_else(|e| error(id, e), |s| state_message(id, s)),
         ClientMessage::MoveTcp {
             id,
             tcp,
             duration_s,
         } => match tcp.to_pose() {
-            Some(pose) => robot
-                .move_tcp(&pose, duration_s)
+            Some(pose) => check_duration(duration_s)
+                .and_then(|()| robot.move_tcp(&pose, duration_s))
                 .map_or_else(|e| error(id, e), |s| state_message(id, s)),
             None => error(id, RobotError::Refused("invalid TCP pose".into())),
         },
@@ -210,5 +436,22 @@ fn handle(robot: &mut dyn Robot, message: ClientMessage) -> ServerMessage {
         ClientMessage::Stop { id, reason } => robot
             .stop(&reason)
             .map_or_else(|e| error(id, e), |_| ServerMessage::Ok { id }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_match_only_exactly() {
+        assert!(token_matches("secret", "secret"));
+        assert!(!token_matches("secreT", "secret"));
+        assert!(!token_matches("secret-and-more", "secret"));
+        assert!(!token_matches("secre", "secret"));
+        assert!(
+            !token_matches("", ""),
+            "an empty server token refuses everyone"
+        );
     }
 }

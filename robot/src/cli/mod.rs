@@ -1,5 +1,6 @@
 //! Command-line front end: argument parsing and one runner per subcommand.
 
+mod bridge_serve;
 mod common;
 mod eval;
 mod inspect;
@@ -26,6 +27,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Print a log's topics, message counts and metadata.
     Inspect(inspect::InspectArgs),
+    /// Serve a simulated robot over the bridge protocol, one client at a time.
+    BridgeServe(bridge_serve::BridgeServeArgs),
 }
 
 /// Parse the command line, run the command, report an error on stderr.
@@ -34,6 +37,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Run(args) => run::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::BridgeServe(args) => bridge_serve::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

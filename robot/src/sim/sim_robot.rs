@@ -29,6 +29,10 @@ use crate::robot::{
     TaskProgress,
 };
 
+/// The longest motion the simulated controller accepts, seconds: a step of a policy takes a
+/// fraction of a second, and a real controller refuses a trajectory of hours.
+const MAX_MOTION_S: f64 = 60.0;
+
 /// Knobs of a simulated trial.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
@@ -313,7 +317,9 @@ impl SimRobot {
     }
 
     fn advance_clock(&mut self, duration_s: f64) {
-        self.time_ns += (duration_s.max(0.0) * 1e9) as u64;
+        self.time_ns = self
+            .time_ns
+            .saturating_add((duration_s.max(0.0) * 1e9) as u64);
     }
 
     /// Applies a reached configuration to what the gripper holds.
@@ -488,6 +494,13 @@ impl Robot for SimRobot {
             return Err(RobotError::Refused(
                 "joint command outside the joint limits".into(),
             ));
+        }
+        // A motion takes a finite, non-negative time, as a real controller requires; a huge
+        // one would also overflow the clock.
+        if !(duration_s.is_finite() && (0.0..=MAX_MOTION_S).contains(&duration_s)) {
+            return Err(RobotError::Refused(format!(
+                "motion duration {duration_s} s outside [0, {MAX_MOTION_S}] s"
+            )));
         }
         self.move_held(q.to_vec());
         self.advance_clock(duration_s);
