@@ -15,9 +15,15 @@
 //!
 //! A metadata record named `episode` carries the task, the checkpoint, the outcome and the run's
 //! settings (seed included).
+//!
+//! The file is written under a hidden temporary name and renamed to its own when the log ends;
+//! a killed run's temporary file reads up to its last complete chunk ([`read_partial`]).
 
 pub mod episode_log;
 pub mod foxglove;
+pub mod reader;
+mod record_check;
 pub mod schemas;
 
-pub use episode_log::{EpisodeLog, LogError, TOPICS, read_back};
+pub use episode_log::{EpisodeLog, LogError, TOPICS};
+pub use reader::{LogSummary, PartialLog, read_back, read_partial, unfinished_logs};
