@@ -75,7 +75,9 @@ impl SafetyLimits {
     }
 }
 
-/// Why a command was refused.
+/// Why a command was refused. Every variant is produced by a check below and exercised by the
+/// safety fuzz (`tests/safety_fuzz.rs`), so none is dead. The gripper has no entry: its
+/// commands are open and close (`GripperCommand`), with no width that could leave its range.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Refusal {
@@ -110,8 +112,6 @@ pub enum Refusal {
     },
     #[error("command has {got} joint values for a {expected}-joint arm")]
     WrongDof { expected: usize, got: usize },
-    #[error("gripper width {width} m outside [{min}, {max}]")]
-    GripperWidth { width: f64, min: f64, max: f64 },
 }
 
 /// A checked joint command, ready to send.
@@ -301,15 +301,6 @@ impl SafetyGuard {
             q: solution.q,
             duration_s,
         })
-    }
-
-    /// A gripper width inside the arm's range.
-    pub fn check_gripper_width(&self, width: f64) -> Result<(), Refusal> {
-        let [min, max] = self.arm.gripper_width;
-        if !width.is_finite() || width < min || width > max {
-            return Err(Refusal::GripperWidth { width, min, max });
-        }
-        Ok(())
     }
 
     /// Retimes one policy waypoint: the straight move from `current` to `target` in at most

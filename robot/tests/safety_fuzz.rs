@@ -1,6 +1,12 @@
 //! The safety property: whatever chunk a policy returns (NaN, inf, huge jumps, targets outside
-//! the workspace, wild rotations, starts next to joint limits), no command beyond the limits
-//! ever reaches the robot. A recording fake robot checks every command it receives.
+//! the workspace, wild rotations, starts next to or inside the joint limits' margin, a robot
+//! that reports a malformed state), no command beyond the limits ever reaches the robot. A
+//! recording fake robot checks every command it receives.
+//!
+//! Both fuzzes count every refusal by its kind and fail unless each [`Refusal`] variant was
+//! returned at least once, so no check of the guard is dead: the executor fuzz drives the whole
+//! pipeline, the guard fuzz feeds `check_joint_step` and `plan_step` joint commands at and past
+//! the limits directly and compares every verdict with an independent oracle.
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -20,7 +26,81 @@ use zm_robot::policy::{ChunkPolicy, PolicyError};
 use zm_robot::robot::{
     CameraFrame, DepthImage, GripperCommand, GripperState, Robot, RobotError, RobotState,
 };
-use zm_robot::safety::{SafetyGuard, SafetyLimits};
+use zm_robot::safety::{Refusal, SafetyGuard, SafetyLimits};
+
+mod guard;
+
+/// Every refusal kind, named by its serde tag, in [`kind_index`]'s order.
+const KINDS: [&str; 8] = [
+    "non_finite",
+    "outside_workspace",
+    "translation_step",
+    "rotation_step",
+    "ik_failed",
+    "joint_limit",
+    "velocity_limit",
+    "wrong_dof",
+];
+
+/// The refusal's place in [`KINDS`]. The match has no wildcard: a new `Refusal` variant does
+/// not compile until it is given a place here (and in [`KINDS`]), and then the fuzz fails until
+/// it produces that variant.
+fn kind_index(refusal: &Refusal) -> usize {
+    match refusal {
+        Refusal::NonFinite { .. } => 0,
+        Refusal::OutsideWorkspace { .. } => 1,
+        Refusal::TranslationStep { .. } => 2,
+        Refusal::RotationStep { .. } => 3,
+        Refusal::IkFailed { .. } => 4,
+        Refusal::JointLimit { .. } => 5,
+        Refusal::VelocityLimit { .. } => 6,
+        Refusal::WrongDof { .. } => 7,
+    }
+}
+
+/// How often each refusal kind was returned.
+#[derive(Debug, Default, Clone, Copy)]
+struct KindCounts([usize; KINDS.len()]);
+
+impl KindCounts {
+    fn add(&mut self, refusal: &Refusal) {
+        let i = kind_index(refusal);
+        // The serde tag is what logs and reports carry: the table must agree with it.
+        let tag = serde_json::to_value(refusal).unwrap()["kind"].clone();
+        assert_eq!(tag, KINDS[i], "KINDS is out of step with kind_index");
+        self.0[i] += 1;
+    }
+
+    fn missing(&self) -> Vec<&'static str> {
+        KINDS
+            .iter()
+            .zip(self.0)
+            .filter(|(_, n)| *n == 0)
+            .map(|(k, _)| *k)
+            .collect()
+    }
+}
+
+impl std::fmt::Display for KindCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts: Vec<String> = KINDS
+            .iter()
+            .zip(self.0)
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        f.write_str(&parts.join(", "))
+    }
+}
+
+/// A fault of the robot's own joint readings (a misconfigured bridge, a sensor glitch).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fault {
+    None,
+    /// The state reports one joint too few.
+    MissingJoint,
+    /// The state reports a NaN joint angle.
+    NanJoint,
+}
 
 /// Accepts every command, checks it against the limits independently of the guard, and counts
 /// violations.
@@ -31,6 +111,7 @@ struct RecordingRobot {
     commands: usize,
     violations: Vec<String>,
     stopped: bool,
+    fault: Fault,
 }
 
 impl RecordingRobot {
@@ -70,8 +151,16 @@ impl RecordingRobot {
     }
 
     fn state_now(&self) -> RobotState {
+        let mut q = self.q.clone();
+        match self.fault {
+            Fault::None => {}
+            Fault::MissingJoint => {
+                q.pop();
+            }
+            Fault::NanJoint => q[0] = f64::NAN,
+        }
         RobotState {
-            q: self.q.clone(),
+            q,
             t_b_tcp: self.arm.tcp_pose(&self.q),
             gripper: GripperState {
                 width: 0.02,
@@ -190,12 +279,16 @@ fn wild() -> impl Strategy<Value = f64> {
     ]
 }
 
-/// Mostly plausible steps (a policy's normal output), one in ten adversarial.
+/// Mostly plausible steps (a policy's normal output), one in ten adversarial, and a few that
+/// hold still (what a policy predicts at the end of a motion).
 fn step() -> impl Strategy<Value = Step> {
     let small = || -0.015..0.015f64;
     let turn = || -0.05..0.05f64;
+    let tiny = || -0.0005..0.0005f64;
     prop_oneof![
         36 => ([small(), small(), small()], [turn(), turn(), turn()])
+            .prop_map(|(t, r)| Step::Offset(t, r)),
+        4 => ([tiny(), tiny(), tiny()], [tiny(), tiny(), tiny()])
             .prop_map(|(t, r)| Step::Offset(t, r)),
         1 => (0usize..6, wild(), [small(), small(), small()]).prop_map(|(k, v, t)| {
             let mut all = [t[0], t[1], t[2], 0.0, 0.0, 0.0];
@@ -211,45 +304,73 @@ fn step() -> impl Strategy<Value = Step> {
     ]
 }
 
-/// A start configuration: home, or a random one inside the limits, or one pressed against a
-/// limit.
+/// A start configuration: home, a random one inside the limits, one just inside the guard's
+/// margin at one end, or one inside that margin (within the joint's range, where a collision
+/// or another controller may have left the arm).
 fn start(dof: usize) -> impl Strategy<Value = (u8, Vec<f64>)> {
-    (0u8..3, proptest::collection::vec(0.0..1.0f64, dof))
+    (0u8..4, proptest::collection::vec(0.0..1.0f64, dof))
+}
+
+/// The robot's own fault: none mostly, one in 50 episodes each kind.
+fn fault() -> impl Strategy<Value = Fault> {
+    prop_oneof![
+        48 => Just(Fault::None),
+        1 => Just(Fault::MissingJoint),
+        1 => Just(Fault::NanJoint),
+    ]
+}
+
+/// Each joint at `fraction` of the way along `kind`'s range (see [`start`]).
+fn start_q(arm: &ArmModel, margin: f64, kind: u8, fractions: &[f64]) -> Vec<f64> {
+    arm.joints
+        .iter()
+        .zip(fractions)
+        .zip(&arm.home)
+        .map(|((j, f), home)| match kind {
+            0 => *home,
+            1 => j.lower + 0.05 + f * (j.upper - j.lower - 0.1),
+            // Just inside the margin at one end: small moves may cross it.
+            2 => {
+                if *f < 0.5 {
+                    j.lower + margin + 0.0005
+                } else {
+                    j.upper - margin - 0.0005
+                }
+            }
+            // Inside the margin: a command that stays here is refused.
+            _ => {
+                if *f < 0.5 {
+                    j.lower + 0.5 * margin
+                } else {
+                    j.upper - 0.5 * margin
+                }
+            }
+        })
+        .collect()
 }
 
 #[test]
 fn no_adversarial_chunk_gets_a_command_past_the_limits() {
     let cases = 10_000;
     let arms = [ArmModel::franka_panda(), ArmModel::widowx_250s()];
-    let totals = RefCell::new(BTreeMap::<String, usize>::new());
+    let endings = RefCell::new(BTreeMap::<String, usize>::new());
+    let kinds = RefCell::new(KindCounts::default());
     let (commands, violations) = (RefCell::new(0usize), RefCell::new(Vec::<String>::new()));
     let mut runner = TestRunner::new(Config {
         cases,
         failure_persistence: None,
         ..Config::default()
     });
-    let strategy = (0usize..2, start(7), proptest::collection::vec(step(), 10));
-    let result = runner.run(&strategy, |(which, (kind, fractions), steps)| {
+    let strategy = (
+        0usize..2,
+        start(7),
+        fault(),
+        proptest::collection::vec(step(), 10),
+    );
+    let result = runner.run(&strategy, |(which, (kind, fractions), fault, steps)| {
         let arm = arms[which].clone();
         let limits = SafetyLimits::for_arm(&arm);
-        let q: Vec<f64> = arm
-            .joints
-            .iter()
-            .zip(&fractions)
-            .zip(&arm.home)
-            .map(|((j, f), home)| match kind {
-                0 => *home,
-                1 => j.lower + 0.05 + f * (j.upper - j.lower - 0.1),
-                // Just inside the margin at one end: small moves may cross it.
-                _ => {
-                    if *f < 0.5 {
-                        j.lower + 0.0105
-                    } else {
-                        j.upper - 0.0105
-                    }
-                }
-            })
-            .collect();
+        let q = start_q(&arm, limits.joint_margin, kind, &fractions);
         let mut robot = RecordingRobot {
             arm: arm.clone(),
             limits,
@@ -257,6 +378,7 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
             commands: 0,
             violations: Vec::new(),
             stopped: false,
+            fault,
         };
         let t_bc = Pose::from_parts(
             Translation3::new(0.6, 0.1, 0.5),
@@ -277,33 +399,33 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
         let report = executor
             .run_post_grasp(&FuzzPolicy { steps }, &RgbImage::new(4, 4))
             .expect("the fake robot never errs");
+        for refusal in &report.refusals {
+            kinds.borrow_mut().add(refusal);
+        }
         let key = match &report.outcome {
             Outcome::Failure { .. } => report
                 .refusals
                 .last()
-                .map(|r| {
-                    serde_json::to_value(r).unwrap()["kind"]
-                        .as_str()
-                        .unwrap_or("?")
-                        .to_string()
-                })
+                .map(|r| KINDS[kind_index(r)].to_string())
                 .unwrap_or_else(|| "failure without refusal".into()),
             other => other.label(),
         };
-        *totals.borrow_mut().entry(key).or_default() += 1;
+        *endings.borrow_mut().entry(key).or_default() += 1;
         *commands.borrow_mut() += robot.commands;
         violations.borrow_mut().extend(robot.violations);
         Ok(())
     });
     result.expect("the runner completes");
-    let totals = totals.into_inner();
+    let endings = endings.into_inner();
+    let kinds = kinds.into_inner();
     let commands = commands.into_inner();
     let violations = violations.into_inner();
     println!(
         "safety fuzz: {cases} chunks, {commands} commands sent, {} violations",
         violations.len()
     );
-    println!("episode endings: {totals:?}");
+    println!("episode endings: {endings:?}");
+    println!("safety fuzz refusals by kind: {kinds}");
     assert!(
         violations.is_empty(),
         "first violations: {:?}",
@@ -311,19 +433,9 @@ fn no_adversarial_chunk_gets_a_command_past_the_limits() {
     );
     // The fuzz must exercise both sides: executed steps and every kind of refusal.
     assert!(commands > 10_000, "only {commands} commands were executed");
-    // (Joint-limit refusals cannot arise here: the IK keeps its solutions inside a margin
-    // larger than the guard's; the recording robot checks the limits all the same.)
-    for kind in [
-        "non_finite",
-        "outside_workspace",
-        "translation_step",
-        "rotation_step",
-        "ik_failed",
-        "velocity_limit",
-    ] {
-        assert!(
-            totals.get(kind).copied().unwrap_or(0) > 0,
-            "no '{kind}' refusal in {totals:?}"
-        );
-    }
+    assert!(
+        kinds.missing().is_empty(),
+        "no {:?} refusal in {kinds}",
+        kinds.missing()
+    );
 }
