@@ -15,7 +15,7 @@ fn root() -> PathBuf {
 }
 
 fn classes(name: &str) -> BTreeMap<u32, ClassEntry> {
-    read_classes(&root().join("annotations").join(name))
+    read_classes(root().join("annotations").join(name))
         .unwrap()
         .into_iter()
         .map(|c| (c.id, c))
@@ -45,7 +45,7 @@ const EXPECTED: [(&str, Option<Skill>); 16] = [
 #[test]
 fn real_rows_train_their_skill() {
     let taxonomy = Taxonomy::default_mapping();
-    let rows = read_annotations(&root().join("annotations/EPIC_100_validation.csv")).unwrap();
+    let rows = read_annotations(root().join("annotations/EPIC_100_validation.csv")).unwrap();
     assert_eq!(rows.len(), EXPECTED.len());
     let (verbs, nouns) = (
         classes("EPIC_100_verb_classes.csv"),
@@ -89,7 +89,7 @@ fn curation_selects_the_same_rows() {
 #[test]
 fn the_main_noun_decides_before_the_others() {
     let taxonomy = Taxonomy::default_mapping();
-    let rows = read_annotations(&root().join("annotations/EPIC_100_validation.csv")).unwrap();
+    let rows = read_annotations(root().join("annotations/EPIC_100_validation.csv")).unwrap();
     let (verbs, nouns) = (
         classes("EPIC_100_verb_classes.csv"),
         classes("EPIC_100_noun_classes.csv"),

@@ -2,9 +2,10 @@
 //! after a real SIGKILL, and the bad inputs that must fail with one clear line.
 
 mod common;
+#[path = "cli/kills.rs"]
+mod kills;
 
 use std::path::Path;
-use std::time::{Duration, Instant};
 
 use common::*;
 use zm_core::action::ActionRepr;
@@ -60,99 +61,6 @@ fn act_trains_and_writes_every_output() {
     let state = last_state(&out_a).unwrap();
     assert_eq!(state["epoch"], 2);
     assert_eq!(state["history"].as_array().unwrap().len(), 2);
-}
-
-#[test]
-fn resume_after_sigkill_continues_from_the_saved_step_and_matches_an_uninterrupted_run() {
-    let root = tempfile::tempdir().unwrap();
-    let data = dataset(
-        root.path(),
-        &TinySpec {
-            clips: 6,
-            frames: 12,
-            ..TinySpec::default()
-        },
-    );
-    // `last` refreshed mid-epoch too, so a kill can land anywhere in an epoch.
-    let config = write_tiny_config(root.path(), "");
-    let text = std::fs::read_to_string(&config)
-        .unwrap()
-        .replace("save_every_secs = 0.0", "save_every_secs = 0.3")
-        // The trunk trains here, so its AdamW moments are part of what must survive the kill.
-        .replace("backbone_lr = 0.0", "backbone_lr = 0.0005")
-        .replace("epochs = 2", "epochs = 3");
-    std::fs::write(&config, text).unwrap();
-    let config = config.to_str().unwrap();
-    let reference = root.path().join("reference");
-    let r = run(&train_args(
-        &data,
-        reference.to_str().unwrap(),
-        config,
-        "act",
-    ));
-    assert!(r.status.success(), "{}", stderr(&r));
-    let total = last_state(&reference).unwrap()["step"].as_u64().unwrap();
-
-    let out = root.path().join("killed");
-    let mut kills = 0;
-    let mut resumed_from = Vec::new();
-    let mut args = train_args(&data, out.to_str().unwrap(), config, "act");
-    // Kill twice at different points, then let it finish.
-    for delay_ms in [700u64, 400] {
-        let mut child = binary()
-            .arg("--no-progress")
-            .args(&args)
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        let start = Instant::now();
-        // Wait for a first saved step in this attempt, then a little longer.
-        let before = last_state(&out)
-            .map(|s| s["step"].as_u64().unwrap())
-            .unwrap_or(0);
-        while last_state(&out)
-            .map(|s| s["step"].as_u64().unwrap())
-            .unwrap_or(0)
-            <= before
-            && start.elapsed() < Duration::from_secs(60)
-        {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        std::thread::sleep(Duration::from_millis(delay_ms));
-        if child.try_wait().unwrap().is_none() {
-            child.kill().unwrap(); // SIGKILL on Unix
-            kills += 1;
-        }
-        child.wait().unwrap();
-        let step = last_state(&out).expect("a loadable checkpoint after the kill")["step"]
-            .as_u64()
-            .unwrap();
-        zm_model::checkpoint::load(&out.join("checkpoints/last"), &burn::tensor::Device::flex())
-            .unwrap();
-        resumed_from.push(step);
-        if args.last() != Some(&"--resume") {
-            args.push("--resume");
-        }
-    }
-    assert!(kills >= 1, "the run finished before it could be killed");
-    let done = run(&args);
-    assert!(done.status.success(), "{}", stderr(&done));
-    let log = stderr(&done);
-    let last_saved = *resumed_from.last().unwrap();
-    assert!(
-        log.contains(&format!("step {last_saved}")),
-        "the resume starts at the saved step {last_saved}: {log}"
-    );
-    assert!(
-        last_saved > 0 && last_saved < total,
-        "killed mid-run (saved step {last_saved} of {total})"
-    );
-    assert_eq!(last_state(&out).unwrap()["step"].as_u64().unwrap(), total);
-    assert_eq!(
-        train_losses(&out),
-        train_losses(&reference),
-        "a killed and resumed run equals the uninterrupted one"
-    );
 }
 
 #[test]
