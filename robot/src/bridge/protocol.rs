@@ -126,6 +126,21 @@ pub enum ClientMessage {
     },
 }
 
+impl ClientMessage {
+    /// The request's id (`None` for a hello, which has none).
+    pub fn id(&self) -> Option<u64> {
+        match self {
+            ClientMessage::Hello { .. } => None,
+            ClientMessage::GetState { id }
+            | ClientMessage::MoveJoints { id, .. }
+            | ClientMessage::MoveTcp { id, .. }
+            | ClientMessage::Gripper { id, .. }
+            | ClientMessage::Capture { id }
+            | ClientMessage::Stop { id, .. } => Some(*id),
+        }
+    }
+}
+
 /// Server → client.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]

@@ -235,19 +235,6 @@ fn token_matches(given: &str, expected: &str) -> bool {
     equal & !expected.is_empty()
 }
 
-/// The id of a request (`None` for a hello, which has none).
-fn request_id(m: &ClientMessage) -> Option<u64> {
-    match m {
-        ClientMessage::Hello { .. } => None,
-        ClientMessage::GetState { id }
-        | ClientMessage::MoveJoints { id, .. }
-        | ClientMessage::MoveTcp { id, .. }
-        | ClientMessage::Gripper { id, .. }
-        | ClientMessage::Capture { id }
-        | ClientMessage::Stop { id, .. } => Some(*id),
-    }
-}
-
 /// Serves until the connection ends. Returns why, and the reply that tells the client (sent by
 /// the caller after the robot is stopped, so a client that reads it knows the arm is still).
 fn serve(
@@ -322,7 +309,7 @@ fn serve(
             let why = "handshake refused: wrong token or protocol".to_string();
             return (ServeEnd::Refused(why.clone()), Some(error_line(why)));
         }
-        if let Some(id) = request_id(&message) {
+        if let Some(id) = message.id() {
             if let Some(last) = last_id
                 && id <= last
             {

@@ -24,18 +24,6 @@ pub struct Expected {
     clean: bool,
 }
 
-fn request_id(m: &ClientMessage) -> Option<u64> {
-    match m {
-        ClientMessage::Hello { .. } => None,
-        ClientMessage::GetState { id }
-        | ClientMessage::MoveJoints { id, .. }
-        | ClientMessage::MoveTcp { id, .. }
-        | ClientMessage::Gripper { id, .. }
-        | ClientMessage::Capture { id }
-        | ClientMessage::Stop { id, .. } => Some(*id),
-    }
-}
-
 /// The protocol's rules, written again from the protocol's documentation.
 pub fn expected(stream: &[u8]) -> Expected {
     let mut e = Expected::default();
@@ -55,7 +43,7 @@ pub fn expected(stream: &[u8]) -> Expected {
                 _ => return e,
             }
         }
-        let id = request_id(&message);
+        let id = message.id();
         e.reply_ids.push(id);
         if let Some(id) = id {
             if last.is_some_and(|last| id <= last) {
