@@ -4,6 +4,11 @@
 mod dataset_format;
 mod expected_qpos;
 mod fuzz_epic;
+mod fuzz_formats;
 mod fuzz_hands;
 mod synth_curate;
 mod taxonomy_epic_rows;
+
+/// Counts each fuzz case's allocations, so the fuzz targets check memory too.
+#[global_allocator]
+static ALLOC: zm_test_support::fuzz::CountingAllocator = zm_test_support::fuzz::CountingAllocator;

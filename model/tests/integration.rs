@@ -10,5 +10,6 @@ mod dp_import;
 mod dp_parity;
 mod dp_policy;
 mod dp_scheduler;
+mod fuzz_checkpoint;
 #[cfg(feature = "kernels")]
 mod kernel_ops;

@@ -317,17 +317,37 @@ impl TrainConfig {
                 path: file.display().to_string(),
                 message: e.to_string(),
             })?;
+            // JSON has no NaN or infinity: converted, they would turn into `null`, which an
+            // optional key reads as "unset". Refuse them here, by name.
+            if let Some(field) = non_finite_float(&value, "") {
+                return Err(ConfigError::Parse {
+                    path: file.display().to_string(),
+                    message: format!("field '{field}': must be a finite number"),
+                });
+            }
             serde_json::to_value(value).map_err(|e| ConfigError::Parse {
                 path: file.display().to_string(),
                 message: e.to_string(),
             })?
         };
-        let mut base =
-            serde_json::to_value(&self).map_err(|e| ConfigError::Invalid(e.to_string()))?;
-        merge(&mut base, overlay);
-        serde_json::from_value(base).map_err(|e| ConfigError::Parse {
-            path: file.display().to_string(),
-            message: e.to_string(),
+        let base = serde_json::to_value(&self).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        let mut merged = base.clone();
+        merge(&mut merged, overlay.clone());
+        serde_json::from_value(merged).map_err(|e| {
+            // serde_json's message names no key: find the first key that fails on its own.
+            let field = leaves(&overlay, "").into_iter().find(|(_, one)| {
+                let mut alone = base.clone();
+                merge(&mut alone, one.clone());
+                serde_json::from_value::<TrainConfig>(alone).is_err()
+            });
+            let message = match field {
+                Some((key, _)) => format!("field '{key}': {e}"),
+                None => e.to_string(),
+            };
+            ConfigError::Parse {
+                path: file.display().to_string(),
+                message,
+            }
         })
     }
 
@@ -344,6 +364,31 @@ impl TrainConfig {
             && (w < 32 || h < 32)
         {
             return bad("image_size: each side must be at least 32 pixels");
+        }
+        // Sizes that decide allocations are bounded here, so an absurd value is refused by name
+        // rather than as an allocation failure when the network or the first batch is built.
+        if let Some([w, h]) = self.image_size
+            && (w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE)
+        {
+            return Err(ConfigError::Invalid(format!(
+                "image_size: each side must be at most {MAX_IMAGE_SIDE} pixels"
+            )));
+        }
+        if self.batch_size > MAX_BATCH {
+            return Err(ConfigError::Invalid(format!(
+                "batch_size must be at most {MAX_BATCH}"
+            )));
+        }
+        let c = &self.checkpoint;
+        if !(c.save_every_secs.is_finite() && c.save_every_secs >= 0.0) {
+            return bad("checkpoint.save_every_secs must be finite and >= 0");
+        }
+        let a = &self.augment;
+        if [a.brightness, a.contrast, a.saturation, a.hue, a.max_shift]
+            .iter()
+            .any(|v| !(0.0..=1.0).contains(v))
+        {
+            return bad("augment: brightness, contrast, saturation, hue, max_shift in [0, 1]");
         }
         let o = &self.optim;
         let lrs = [Some(o.lr), o.backbone_lr];
@@ -372,15 +417,113 @@ impl TrainConfig {
             return bad("loader.prefetch must be at least 1");
         }
         match self.arch {
-            Arch::Act => self
-                .act
-                .validate()
-                .map_err(|e| ConfigError::Invalid(e.to_string())),
-            Arch::Diffusion => self
-                .diffusion
-                .validate()
-                .map_err(|e| ConfigError::Invalid(format!("diffusion: {e}"))),
+            Arch::Act => {
+                let act = &self.act;
+                let sizes = [
+                    ("act.dim_model", act.dim_model),
+                    ("act.dim_feedforward", act.dim_feedforward),
+                    ("act.latent_dim", act.latent_dim),
+                    ("act.chunk_size", act.chunk_size),
+                    ("act.n_heads", act.n_heads),
+                    ("act.n_encoder_layers", act.n_encoder_layers),
+                    ("act.n_decoder_layers", act.n_decoder_layers),
+                    ("act.n_vae_encoder_layers", act.n_vae_encoder_layers),
+                    ("act.state_dim", act.state_dim),
+                    ("act.action_dim", act.action_dim),
+                    ("act.n_cameras", act.n_cameras),
+                ];
+                if let Some((name, _)) = sizes.iter().find(|(_, v)| *v > MAX_NETWORK_SIZE) {
+                    return Err(ConfigError::Invalid(format!(
+                        "{name} must be at most {MAX_NETWORK_SIZE}"
+                    )));
+                }
+                if !(act.kl_weight.is_finite() && act.kl_weight >= 0.0) {
+                    return bad("act.kl_weight must be finite and >= 0");
+                }
+                act.validate()
+                    .map_err(|e| ConfigError::Invalid(e.to_string()))
+            }
+            Arch::Diffusion => {
+                let d = &self.diffusion;
+                let widest = d.down_dims.iter().copied().max().unwrap_or(0);
+                let sizes = [
+                    ("diffusion.down_dims", widest),
+                    ("diffusion.down_dims (levels)", d.down_dims.len()),
+                    (
+                        "diffusion.diffusion_step_embed_dim",
+                        d.diffusion_step_embed_dim,
+                    ),
+                    (
+                        "diffusion.spatial_softmax_num_keypoints",
+                        d.spatial_softmax_num_keypoints,
+                    ),
+                    ("diffusion.horizon", d.horizon),
+                    ("diffusion.n_obs_steps", d.n_obs_steps),
+                    ("diffusion.kernel_size", d.kernel_size),
+                    ("diffusion.num_train_timesteps", d.num_train_timesteps),
+                    ("diffusion.state_dim", d.state_dim),
+                    ("diffusion.action_dim", d.action_dim),
+                    ("diffusion.num_cameras", d.num_cameras),
+                ];
+                if let Some((name, _)) = sizes.iter().find(|(_, v)| *v > MAX_NETWORK_SIZE) {
+                    return Err(ConfigError::Invalid(format!(
+                        "{name} must be at most {MAX_NETWORK_SIZE}"
+                    )));
+                }
+                d.validate()
+                    .map_err(|e| ConfigError::Invalid(format!("diffusion: {e}")))
+            }
         }
+    }
+}
+
+/// The widest image side a config may ask for.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+/// The largest batch a config may ask for.
+pub const MAX_BATCH: usize = 1 << 16;
+/// The largest width, depth or count of a network a config may ask for: far above any
+/// trained policy, low enough that no product of two of them overflows or fits no memory.
+pub const MAX_NETWORK_SIZE: usize = 1 << 16;
+
+/// The dotted key of the first NaN or infinite float in `value`, if any.
+fn non_finite_float(value: &toml::Value, prefix: &str) -> Option<String> {
+    match value {
+        toml::Value::Float(f) if !f.is_finite() => Some(prefix.to_string()),
+        toml::Value::Table(t) => t
+            .iter()
+            .find_map(|(k, v)| non_finite_float(v, &join_key(prefix, k))),
+        toml::Value::Array(items) => items
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| non_finite_float(v, &format!("{prefix}[{i}]"))),
+        _ => None,
+    }
+}
+
+/// Each leaf of `value` (a non-table value) with its dotted key, as a one-key overlay.
+fn leaves(value: &serde_json::Value, prefix: &str) -> Vec<(String, serde_json::Value)> {
+    match value {
+        serde_json::Value::Object(map) => map
+            .iter()
+            .flat_map(|(k, v)| {
+                leaves(v, &join_key(prefix, k))
+                    .into_iter()
+                    .map(move |(key, inner)| {
+                        let mut one = serde_json::Map::new();
+                        one.insert(k.clone(), inner);
+                        (key, serde_json::Value::Object(one))
+                    })
+            })
+            .collect(),
+        leaf => vec![(prefix.to_string(), leaf.clone())],
+    }
+}
+
+fn join_key(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
     }
 }
 

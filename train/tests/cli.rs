@@ -2,6 +2,8 @@
 //! after a real SIGKILL, and the bad inputs that must fail with one clear line.
 
 mod common;
+#[path = "cli/fuzz_config.rs"]
+mod fuzz_config;
 #[path = "cli/kills.rs"]
 mod kills;
 

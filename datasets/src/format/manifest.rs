@@ -83,6 +83,85 @@ impl Manifest {
                 expected: FORMAT_VERSION,
             });
         }
+        manifest
+            .check()
+            .map_err(|(field, message)| DatasetError::Field {
+                path,
+                field,
+                message,
+            })?;
         Ok(manifest)
     }
+
+    /// The invariants every written manifest holds: positive sizes, per-clip sample counts that
+    /// add up, cameras and scales that are finite and positive, statistics as wide as the
+    /// features. A manifest that breaks one is damaged; the error names the field.
+    fn check(&self) -> Result<(), (String, String)> {
+        let fail = |field: &str, message: String| Err((field.to_string(), message));
+        for (field, value) in [
+            ("chunk", self.chunk),
+            ("stride", self.stride),
+            ("image_width", self.image_width as usize),
+            ("image_height", self.image_height as usize),
+        ] {
+            if value == 0 {
+                return fail(field, "must be at least 1".into());
+            }
+        }
+        if self.chunk > MAX_CHUNK {
+            return fail("chunk", format!("{} is over {MAX_CHUNK}", self.chunk));
+        }
+        let per_clip = self
+            .clips
+            .iter()
+            .try_fold(0u64, |sum, c| sum.checked_add(c.samples));
+        if per_clip != Some(self.samples) {
+            return fail(
+                "samples",
+                format!(
+                    "{} samples, but the clips do not hold that many",
+                    self.samples
+                ),
+            );
+        }
+        for (i, c) in self.clips.iter().enumerate() {
+            let k = &c.intrinsics;
+            if c.clip_index as usize != i {
+                return fail(
+                    &format!("clips[{i}].clip_index"),
+                    format!("is {}", c.clip_index),
+                );
+            }
+            if !(c.scale.is_finite() && c.scale > 0.0) {
+                return fail(
+                    &format!("clips[{i}].scale"),
+                    "must be finite and > 0".into(),
+                );
+            }
+            let finite = [k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite());
+            if !finite || k.fx <= 0.0 || k.fy <= 0.0 || k.width == 0 || k.height == 0 {
+                return fail(
+                    &format!("clips[{i}].intrinsics"),
+                    "sizes and focal lengths must be positive, all values finite".into(),
+                );
+            }
+        }
+        for (name, stats, dim) in [
+            ("stats.state", &self.stats.state, 6),
+            ("stats.action", &self.stats.action, self.chunk * 6),
+        ] {
+            let lanes = [&stats.mean, &stats.std, &stats.min, &stats.max];
+            if lanes.iter().any(|v| v.len() != dim) {
+                return fail(name, format!("must have {dim} components"));
+            }
+            if stats.std.iter().any(|v| *v < 0.0) {
+                return fail(name, "a negative std".into());
+            }
+        }
+        Ok(())
+    }
 }
+
+/// The longest chunk a manifest may declare: far above any policy's, low enough that the
+/// column widths derived from it (`chunk × 6`) cannot overflow.
+pub const MAX_CHUNK: usize = 1 << 16;

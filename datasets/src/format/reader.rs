@@ -176,11 +176,26 @@ impl DatasetReader {
             .with_row_groups(vec![group])
             .build()
             .map_err(|e| DatasetError::parquet(&path, e))?;
+        // The parquet crate (60.2) panics on some damaged pages (a dictionary-encoded page with
+        // no dictionary page before it) instead of returning an error; a damaged file must
+        // still be refused with its name, so that panic is turned into the file's error.
+        let batches = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            reader.collect::<Result<Vec<_>, _>>()
+        }))
+        .map_err(|_| DatasetError::parquet(&path, "damaged page (the parquet decoder panicked)"))?
+        .map_err(|e| DatasetError::parquet(&path, e))?;
         let mut rows = Vec::new();
-        for batch in reader {
-            let batch = batch.map_err(|e| DatasetError::parquet(&path, e))?;
-            decode_batch(&batch, self.manifest.chunk, &mut rows)
+        for batch in &batches {
+            decode_batch(batch, self.manifest.chunk, &mut rows)
                 .map_err(|m| DatasetError::parquet(&path, m))?;
+        }
+        let clips = self.manifest.clips.len();
+        if let Some(i) = rows.iter().position(|r| r.clip as usize >= clips) {
+            return Err(DatasetError::Field {
+                path,
+                field: format!("clip (row {} of row group {group})", i),
+                message: format!("clip {} is not in the manifest", rows[i].clip),
+            });
         }
         Ok(rows)
     }
@@ -233,22 +248,30 @@ fn decode_batch(batch: &RecordBatch, chunk: usize, out: &mut Vec<SampleRow>) -> 
         .as_boolean_opt()
         .ok_or("action_is_pad values are not bool")?;
     let width = chunk * 6;
-    for i in 0..batch.num_rows() {
+    let rows = batch.num_rows();
+    if state_values.len() < rows * 6
+        || action_values.len() < rows * width
+        || pad_values.len() < rows * chunk
+    {
+        return Err("list columns are shorter than their rows".into());
+    }
+    for i in 0..rows {
         let mut s = [0f32; 6];
         s.copy_from_slice(&state_values.values()[i * 6..i * 6 + 6]);
+        let a = &action_values.values()[i * width..(i + 1) * width];
+        if !s.iter().chain(a).all(|v| v.is_finite()) {
+            return Err(format!("row {i}: a non-finite state or action value"));
+        }
         out.push(SampleRow {
             clip: clip.value(i),
             frame: frame.value(i),
             state: s,
-            action: action_values.values()[i * width..(i + 1) * width].to_vec(),
+            action: a.to_vec(),
             action_is_pad: (i * chunk..(i + 1) * chunk)
                 .map(|j| pad_values.value(j))
                 .collect(),
             image: image.value(i).to_string(),
         });
-    }
-    if state_values.len() < batch.num_rows() * 6 || action_values.len() < batch.num_rows() * width {
-        return Err("list columns are shorter than their rows".into());
     }
     Ok(())
 }

@@ -4,7 +4,8 @@
 use alloc::borrow::ToOwned;
 use alloc::collections::BTreeMap;
 use alloc::format;
-use alloc::string::String;
+use alloc::string::{String, ToString};
+use alloc::vec;
 use alloc::vec::Vec;
 
 use serde::{Deserialize, Serialize};
@@ -116,11 +117,13 @@ impl FeatureStats {
     }
 
     fn validate(&self, name: &str) -> Result<(), CheckpointError> {
-        let n: usize = self.shape().iter().product();
         let bad = |why: String| CheckpointError::Stats {
             feature: name.to_owned(),
             why,
         };
+        // A declared shape is never trusted to multiply without overflow.
+        let n = shape_len(self.shape())
+            .ok_or_else(|| bad(format!("shape {:?} is too large", self.shape())))?;
         let (a, b, what) = match self {
             Self::MeanStd { mean, std, .. } => (mean, std, "std"),
             Self::MinMax { min, max, .. } => (min, max, "max − min"),
@@ -186,8 +189,16 @@ impl CheckpointMeta {
     /// Check the statistics against the model's sizes: state statistics of `state_dim` values
     /// (or none without a state), action statistics of `action_dim` or `steps × action_dim`.
     pub fn validate(&self) -> Result<(), CheckpointError> {
+        self.network.validate()?;
+        for (field, v) in [
+            ("image_size.height", self.image_size.height),
+            ("image_size.width", self.image_size.width),
+        ] {
+            bounded(field, v, MAX_IMAGE_SIDE)?;
+        }
         let (state_dim, action_dim, steps) = self.network.io_sizes();
-        let stats_len = |s: &FeatureStats| s.shape().iter().product::<usize>();
+        // Each statistic's own `validate` runs first and refuses a shape that overflows.
+        let stats_len = |s: &FeatureStats| shape_len(s.shape()).unwrap_or(usize::MAX);
         match (&self.normalization.state, state_dim) {
             (None, _) => {}
             (Some(_), 0) => return Err(stats_err("state", "the model takes no state")),
@@ -204,7 +215,7 @@ impl CheckpointMeta {
         if let Some(a) = &self.normalization.action {
             a.validate("action")?;
             let n = stats_len(a);
-            if n != action_dim && n != action_dim * steps {
+            if n != action_dim && Some(n) != action_dim.checked_mul(steps) {
                 return Err(stats_err(
                     "action",
                     &format!("{n} values, want {action_dim} or {steps} × {action_dim}"),
@@ -213,6 +224,100 @@ impl CheckpointMeta {
         }
         Ok(())
     }
+}
+
+/// The largest size any one field of a network config may declare (a width, a count, a chunk):
+/// far above every real network, far below one that cannot be allocated.
+pub const MAX_CONFIG_SIZE: usize = 1 << 16;
+/// The largest layer or block count a network config may declare.
+pub const MAX_CONFIG_DEPTH: usize = 64;
+/// The largest image side, in pixels, a checkpoint may declare.
+pub const MAX_IMAGE_SIDE: usize = 1 << 14;
+
+fn bounded(field: &str, value: usize, max: usize) -> Result<(), CheckpointError> {
+    if value > max {
+        return Err(CheckpointError::Model(format!(
+            "`{field}` = {value} is more than {max}"
+        )));
+    }
+    Ok(())
+}
+
+/// The number of elements of `shape`, or `None` when it overflows.
+fn shape_len(shape: &[usize]) -> Option<usize> {
+    shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d))
+}
+
+impl NetworkConfig {
+    /// Refuse sizes no network can be built with, before one is: every declared size within
+    /// [`MAX_CONFIG_SIZE`] (layer counts within [`MAX_CONFIG_DEPTH`]), then the network's own
+    /// checks. [`CheckpointMeta::validate`] and the LeRobot importers run it.
+    pub fn validate(&self) -> Result<(), CheckpointError> {
+        let model = |e: &dyn core::fmt::Display| CheckpointError::Model(e.to_string());
+        match self {
+            Self::Act(c) => {
+                let sizes = [
+                    ("model.dim_model", c.dim_model),
+                    ("model.n_heads", c.n_heads),
+                    ("model.dim_feedforward", c.dim_feedforward),
+                    ("model.latent_dim", c.latent_dim),
+                    ("model.chunk_size", c.chunk_size),
+                    ("model.state_dim", c.state_dim),
+                    ("model.action_dim", c.action_dim),
+                ];
+                let depths = [
+                    ("model.n_encoder_layers", c.n_encoder_layers),
+                    ("model.n_decoder_layers", c.n_decoder_layers),
+                    ("model.n_vae_encoder_layers", c.n_vae_encoder_layers),
+                    ("model.n_cameras", c.n_cameras),
+                ];
+                check_all(&sizes, &depths)?;
+                c.validate().map_err(|e| model(&e))
+            }
+            Self::Diffusion(c) => {
+                let [channels, height, width] = c.image_shape;
+                let [crop_h, crop_w] = c.crop_shape.unwrap_or([0, 0]);
+                let mut sizes = vec![
+                    ("model.state_dim", c.state_dim),
+                    ("model.action_dim", c.action_dim),
+                    ("model.image_shape", channels.max(height).max(width)),
+                    ("model.crop_shape", crop_h.max(crop_w)),
+                    ("model.n_obs_steps", c.n_obs_steps),
+                    ("model.horizon", c.horizon),
+                    ("model.n_action_steps", c.n_action_steps),
+                    (
+                        "model.spatial_softmax_num_keypoints",
+                        c.spatial_softmax_num_keypoints,
+                    ),
+                    ("model.kernel_size", c.kernel_size),
+                    ("model.n_groups", c.n_groups),
+                    ("model.diffusion_step_embed_dim", c.diffusion_step_embed_dim),
+                    ("model.num_train_timesteps", c.num_train_timesteps),
+                    (
+                        "model.num_inference_steps",
+                        c.num_inference_steps.unwrap_or(0),
+                    ),
+                ];
+                sizes.extend(c.down_dims.iter().map(|&d| ("model.down_dims", d)));
+                let depths = [
+                    ("model.down_dims", c.down_dims.len()),
+                    ("model.num_cameras", c.num_cameras),
+                ];
+                check_all(&sizes, &depths)?;
+                c.validate().map_err(|e| model(&e))
+            }
+        }
+    }
+}
+
+fn check_all(sizes: &[(&str, usize)], depths: &[(&str, usize)]) -> Result<(), CheckpointError> {
+    for &(field, v) in sizes {
+        bounded(field, v, MAX_CONFIG_SIZE)?;
+    }
+    for &(field, v) in depths {
+        bounded(field, v, MAX_CONFIG_DEPTH)?;
+    }
+    Ok(())
 }
 
 fn stats_err(feature: &str, why: &str) -> CheckpointError {

@@ -269,7 +269,11 @@ impl DiffusionConfig {
                 return Err(ConfigError::BadImageShape([c, crop[0], crop[1]]));
             }
         }
-        let factor = 1usize << self.down_dims.len();
+        // 2^len, saturated: a list of 64 or more levels is refused here, not a shift overflow.
+        let factor = u32::try_from(self.down_dims.len())
+            .ok()
+            .and_then(|n| 1usize.checked_shl(n))
+            .unwrap_or(usize::MAX);
         if !self.horizon.is_multiple_of(factor) {
             return Err(ConfigError::HorizonNotDivisible {
                 horizon: self.horizon,

@@ -208,7 +208,9 @@ pub fn parse_act_config(text: &str, path: &Path) -> Result<ParsedActConfig, Lero
         feedforward_activation,
         backbone_norm: NormKind::FrozenBatchNorm,
     };
-    config
+    // The bounded check of a checkpoint's config: a huge declared size is refused here, before
+    // any network is built from it.
+    crate::checkpoint::NetworkConfig::Act(config.clone())
         .validate()
         .map_err(|e| LerobotImportError::Model(e.to_string()))?;
     Ok(ParsedActConfig {

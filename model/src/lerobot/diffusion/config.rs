@@ -199,7 +199,9 @@ pub fn parse_diffusion_config(
         num_inference_steps: raw.num_inference_steps,
         do_mask_loss_for_padding: raw.do_mask_loss_for_padding,
     };
-    config
+    // The bounded check of a checkpoint's config: a huge declared size is refused here, before
+    // any network is built from it.
+    crate::checkpoint::NetworkConfig::Diffusion(config.clone())
         .validate()
         .map_err(|e| LerobotImportError::Model(e.to_string()))?;
     Ok(ParsedDiffusionConfig {
