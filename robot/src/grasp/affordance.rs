@@ -141,10 +141,23 @@ impl VrbJsonAffordance {
             .iter()
             .map(to_pixel)
             .fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords);
+        let contact = Point2::from(sum / n);
+        let post_contact: Vec<Point2<f64>> = spec.post_contact.iter().map(to_pixel).collect();
+        // Finite fractions of a finite crop can still overflow to an infinite pixel.
+        if !contact.coords.iter().all(|v| v.is_finite()) {
+            return Err(invalid("contact_points", "maps to a non-finite pixel"));
+        }
+        if !post_contact
+            .iter()
+            .flat_map(|p| p.coords.iter())
+            .all(|v| v.is_finite())
+        {
+            return Err(invalid("post_contact", "maps to a non-finite pixel"));
+        }
         Ok(Self {
-            contact: Point2::from(sum / n),
+            contact,
             image_size: spec.image_size,
-            post_contact: spec.post_contact.iter().map(to_pixel).collect(),
+            post_contact,
         })
     }
 }
