@@ -6,4 +6,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 ZM_KILLS="${1:-20}" cargo test -p zm-train --test cli survives_sigkills -- --nocapture --test-threads 1 2>&1 |
-  grep -E '^kills |test result'
+  grep -oE 'kills (act|diffusion): .*|test result.*'
