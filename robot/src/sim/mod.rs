@@ -2,6 +2,7 @@
 //! randomized kitchen from `zm-datasets`, seen by a camera rendered with the same renderer as
 //! the synthetic human videos, with a gripper drawn instead of a hand.
 
+pub mod config;
 pub mod hold;
 pub mod object_placement;
 pub mod object_scene;

@@ -1,6 +1,7 @@
 //! The simulated robot's own tests.
 use super::*;
 use nalgebra::Translation3;
+use zm_world::skill::SynthSkill;
 
 fn small(skill: SynthSkill) -> SimConfig {
     SimConfig {
