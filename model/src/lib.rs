@@ -20,6 +20,8 @@ pub mod fill;
 pub mod lerobot;
 mod math;
 pub mod ops;
+#[cfg(feature = "std")]
+pub mod pretrained;
 pub mod resnet;
 
 pub use arch::Arch;

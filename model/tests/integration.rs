@@ -13,3 +13,4 @@ mod dp_scheduler;
 mod fuzz_checkpoint;
 #[cfg(feature = "kernels")]
 mod kernel_ops;
+mod pretrained_trunk;

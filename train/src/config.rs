@@ -3,7 +3,7 @@
 //! (`TrainConfig::small`). A user's TOML file is merged over the preset key by key, then the
 //! command-line flags over that; the resolved result is written into the run's output folder.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use zm_core::action::ActionRepr;
@@ -209,6 +209,8 @@ pub struct TrainConfig {
     pub diffusion: DiffusionConfig,
     /// EMA of the Diffusion Policy weights (validation and checkpoints use the average).
     pub ema: EmaConfig,
+    /// ResNet-18 ImageNet weights for the trunk(s) (`.pth` or safetensors); `None`: random init.
+    pub backbone_weights: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -241,13 +243,13 @@ impl TrainConfig {
             act: ActConfig::default(),
             diffusion: DiffusionConfig::default(),
             ema: EmaConfig::default(),
+            backbone_weights: None,
         }
     }
 
-    /// The embedded default's preset: 128×72 images, small networks with the ResNet trunk
-    /// frozen at its (torchvision-style random) initialization (no ImageNet weights can be
-    /// fetched here, and training it does not fit minutes on 2 cores), 8 epochs: sized to train
-    /// on a 2-core CPU in well under 15 minutes. Learning rates are raised for the small widths.
+    /// The embedded default's preset: 128×72 images, small networks with the ResNet trunk frozen
+    /// (training it does not fit minutes on 2 cores) at `backbone_weights` or its random init,
+    /// 8 epochs: a 2-core CPU trains it in well under 15 minutes. Learning rates suit the widths.
     pub fn small(arch: Arch) -> Self {
         let base = Self::paper(arch);
         let act = ActConfig {

@@ -52,6 +52,12 @@ struct Cli {
     /// Seed of every random draw (initialization, split, shuffling, augmentation, noise, dropout). Default: 0.
     #[arg(long)]
     seed: Option<u64>,
+    /// ResNet-18 ImageNet weights to start the trunk(s) from: torchvision's
+    /// resnet18-f37072fd.pth or a timm / Hugging Face model.safetensors. ACT takes the
+    /// BatchNorm statistics too; DP's GroupNorm trunk takes the convolutions only. The
+    /// checkpoints record the file's name and SHA-256.
+    #[arg(long, value_name = "FILE")]
+    backbone_weights: Option<PathBuf>,
     /// Continue the run in --out from checkpoints/last (optimizer, schedule, EMA and RNG state).
     #[arg(long)]
     resume: bool,
@@ -165,6 +171,9 @@ fn fresh_config(cli: &Cli, arch: Arch, announce: bool) -> Result<TrainConfig> {
     if cli.max_steps.is_some() {
         config.max_steps = cli.max_steps;
     }
+    if cli.backbone_weights.is_some() {
+        config.backbone_weights = cli.backbone_weights.clone();
+    }
     config.arch = arch;
     let size = config
         .image_size
@@ -215,11 +224,17 @@ fn resumed_config(
         cli.batch_size.is_some_and(|b| b != config.batch_size),
     )?;
     changed("--seed", cli.seed.is_some_and(|s| s != config.seed))?;
+    changed(
+        "--backbone-weights",
+        cli.backbone_weights.is_some() && cli.backbone_weights != config.backbone_weights,
+    )?;
     if cli.config.is_some() {
         // Accepted when it resolves to the run's own settings (epochs and max_steps aside).
         let mut given = fresh_config(cli, arch, false)?;
         given.epochs = config.epochs;
         given.max_steps = config.max_steps;
+        // Checked on its own below, so that message names the flag.
+        given.backbone_weights.clone_from(&config.backbone_weights);
         changed("--config", given != config)?;
     }
     changed(

@@ -8,6 +8,7 @@ use zm_model::act::{Act, ActObservation, act_loss};
 use zm_model::checkpoint::{Network, NetworkConfig};
 use zm_model::diffusion::noise::standard_normal;
 use zm_model::diffusion::{DiffusionObservation, DiffusionPolicy, DiffusionTrainBatch};
+use zm_model::pretrained::{TrunkLoad, TrunkWeights, TrunkWeightsError};
 
 use crate::config::{Arch, TrainConfig};
 use crate::data::{BatchShape, HostBatch};
@@ -41,6 +42,36 @@ impl Net {
             NetworkConfig::Diffusion(c) => DiffusionPolicy::new(c.clone(), device)
                 .map(Net::Diffusion)
                 .map_err(|e| format!("diffusion: {e}")),
+        }
+    }
+
+    /// The ResNet trunk(s) started from `weights` (each DP camera encoder gets the same).
+    pub fn with_backbone_weights(
+        self,
+        weights: &TrunkWeights,
+    ) -> Result<(Self, TrunkLoad), TrunkWeightsError> {
+        match self {
+            Net::Act(mut m) => {
+                let (trunk, report) = weights.load_into(m.backbone)?;
+                m.backbone = trunk;
+                Ok((Net::Act(m), report))
+            }
+            Net::Diffusion(mut m) => {
+                let mut report = None;
+                let mut encoders = Vec::with_capacity(m.rgb_encoders.len());
+                for mut e in m.rgb_encoders {
+                    let (trunk, r) = weights.load_into(e.backbone)?;
+                    e.backbone = trunk;
+                    encoders.push(e);
+                    report = Some(r);
+                }
+                m.rgb_encoders = encoders;
+                let report = report.ok_or_else(|| TrunkWeightsError::Apply {
+                    path: weights.source.file.clone().into(),
+                    message: "the policy has no camera encoder".into(),
+                })?;
+                Ok((Net::Diffusion(m), report))
+            }
         }
     }
 

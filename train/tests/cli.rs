@@ -1,6 +1,8 @@
 //! End-to-end runs of the `zm-train` binary on tiny datasets: outputs, determinism, resume
 //! after a real SIGKILL, and the bad inputs that must fail with one clear line.
 
+#[path = "cli/backbone.rs"]
+mod backbone;
 mod common;
 #[path = "cli/fuzz_config.rs"]
 mod fuzz_config;

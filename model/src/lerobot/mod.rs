@@ -198,7 +198,7 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, RawTensor>, Lero
     })?;
     file.iter()
         .map(|(key, view)| {
-            let values = to_f32(key, view.dtype(), view.data())?;
+            let values = dtype_to_f32(key, view.dtype(), view.data())?;
             let raw = RawTensor {
                 shape: view.shape().to_vec(),
                 values,
@@ -208,7 +208,8 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, RawTensor>, Lero
         .collect()
 }
 
-fn to_f32(
+/// Little-endian F32, F64, BF16 or F16 values as f32; any other dtype is refused.
+pub(crate) fn dtype_to_f32(
     key: &str,
     dtype: safetensors::Dtype,
     data: &[u8],

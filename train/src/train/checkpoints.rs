@@ -7,7 +7,7 @@ use std::time::Instant;
 use burn::module::Module;
 use zm_model::checkpoint::{CheckpointMeta, ImageSize, Network};
 
-use super::{Session, TrainError, Trainer};
+use super::{BACKBONE_WEIGHTS_KEY, Session, TrainError, Trainer};
 use crate::checkpoint::{self as ckpt, CHECKPOINTS_DIR, LAST, Resumable};
 use crate::policy::Net;
 
@@ -42,6 +42,9 @@ impl Session<'_> {
             "tool".into(),
             serde_json::json!(concat!("zm-train ", env!("CARGO_PKG_VERSION"))),
         );
+        if let Some(source) = &t.backbone_source {
+            metadata.insert(BACKBONE_WEIGHTS_KEY.into(), serde_json::json!(source));
+        }
         if let Some(v) = s.history.last().and_then(|r| r.val) {
             metadata.insert("val_l1".into(), serde_json::json!(v.l1));
         }

@@ -27,6 +27,8 @@ pub enum TrainError {
     ResumeMismatch(String),
     #[error("model: {0}")]
     Model(String),
+    #[error("backbone weights: {0}")]
+    BackboneWeights(#[from] zm_model::pretrained::TrunkWeightsError),
     #[error("{what} became {value} at step {step} (epoch {epoch}); training stopped. {kept}")]
     Diverged {
         what: &'static str,

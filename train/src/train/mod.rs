@@ -10,6 +10,7 @@ use burn::tensor::Device;
 use indicatif::ProgressBar;
 use zm_model::checkpoint::NetworkConfig;
 use zm_model::diffusion::{DiffusionPolicy, Ema};
+use zm_model::pretrained::{TrunkWeights, WeightsSource};
 
 use crate::checkpoint::TrainState;
 use crate::config::TrainConfig;
@@ -37,6 +38,8 @@ pub const RUN_CONFIG_FILE: &str = "config.json";
 pub const METRICS_FILE: &str = "metrics.csv";
 pub const LOSS_PNG: &str = "loss.png";
 pub const SUMMARY_FILE: &str = "summary.json";
+/// The checkpoint metadata key recording the trunk's starting weights ([`WeightsSource`]).
+pub const BACKBONE_WEIGHTS_KEY: &str = "backbone_weights";
 
 /// Everything the loop works on.
 struct Session<'a> {
@@ -54,6 +57,8 @@ struct Session<'a> {
     schedule_steps: u64,
     steps_per_epoch: usize,
     progress: ProgressBar,
+    /// The trunk weights a fresh run starts from (not read for a resumed one).
+    backbone: Option<TrunkWeights>,
 }
 
 /// The mutable side of a run.
@@ -64,6 +69,8 @@ pub(crate) struct Trainer {
     ema: Option<Ema<DiffusionPolicy>>,
     pub(crate) state: TrainState,
     last_save: Instant,
+    /// Where the trunk started, as every checkpoint records it.
+    backbone_source: Option<WeightsSource>,
 }
 
 impl Session<'_> {

@@ -5,9 +5,10 @@ use std::path::Path;
 use std::time::Instant;
 
 use zm_model::diffusion::Ema;
+use zm_model::pretrained::WeightsSource;
 
 use super::progress::say;
-use super::{Session, TrainError, Trainer};
+use super::{BACKBONE_WEIGHTS_KEY, Session, TrainError, Trainer};
 use crate::checkpoint::{self as ckpt, EpochSums, STATE_VERSION, TrainState};
 use crate::optim::adamw;
 use crate::policy::Net;
@@ -15,8 +16,20 @@ use crate::policy::Net;
 impl Session<'_> {
     pub(super) fn fresh(&self) -> Result<Trainer, TrainError> {
         self.base.seed(self.config.seed);
-        let net = self
-            .maybe_freeze(Net::new(&self.policy, &self.train_device).map_err(TrainError::Model)?);
+        let mut net = Net::new(&self.policy, &self.train_device).map_err(TrainError::Model)?;
+        if let Some(weights) = &self.backbone {
+            let (loaded, report) = net.with_backbone_weights(weights)?;
+            net = loaded;
+            say(
+                &self.progress,
+                &format!(
+                    "backbone: {} (sha256 {}): {report}",
+                    weights.source.file,
+                    &weights.source.sha256[..12]
+                ),
+            );
+        }
+        let net = self.maybe_freeze(net);
         let ema = match &net {
             Net::Diffusion(m) => Some(Ema::new(m, self.config.ema)),
             Net::Act(_) => None,
@@ -42,6 +55,7 @@ impl Session<'_> {
             ema,
             state,
             last_save: Instant::now(),
+            backbone_source: self.backbone.as_ref().map(|w| w.source.clone()),
         })
     }
 
@@ -85,12 +99,19 @@ impl Session<'_> {
                 r.state.step
             ),
         );
+        // The trunk's weights are in the checkpoint; only the record of their source carries on.
+        let backbone_source = r
+            .meta
+            .metadata
+            .get(BACKBONE_WEIGHTS_KEY)
+            .and_then(|v| serde_json::from_value::<WeightsSource>(v.clone()).ok());
         Ok(Trainer {
             net: Some(self.maybe_freeze(r.net)),
             optimizer: r.optimizer,
             ema: r.ema,
             state: r.state,
             last_save: Instant::now(),
+            backbone_source,
         })
     }
 

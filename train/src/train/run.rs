@@ -7,6 +7,7 @@ use std::time::Instant;
 use indicatif::ProgressBar;
 use zm_datasets::taxonomy::Skill;
 use zm_model::checkpoint::NetworkConfig;
+use zm_model::pretrained::TrunkWeights;
 
 use super::error::io_err;
 use super::plan::epoch_plan;
@@ -36,6 +37,11 @@ pub fn run(config: TrainConfig, opts: &RunOptions) -> Result<RunSummary, TrainEr
         _ => {}
     }
     config.validate()?;
+    // Read before anything else is made, so a bad file costs no dataset build.
+    let backbone = match (&config.backbone_weights, opts.resume) {
+        (Some(path), false) => Some(TrunkWeights::read(path)?),
+        _ => None,
+    };
     let base = device::open(opts.device)?;
     let train_device = base.clone().autodiff();
     std::fs::create_dir_all(&out).map_err(io_err(&out))?;
@@ -93,6 +99,7 @@ pub fn run(config: TrainConfig, opts: &RunOptions) -> Result<RunSummary, TrainEr
         schedule_steps: planned,
         steps_per_epoch,
         progress,
+        backbone,
     };
     let mut trainer = match last {
         Some(dir) if opts.resume => session.resume(&dir)?,
