@@ -103,6 +103,31 @@ fn round_trip_gives_identical_outputs() {
 }
 
 #[test]
+fn non_finite_weights_are_refused_naming_the_tensor() {
+    use burn_store::ModuleSnapshot;
+    let device = Device::flex();
+    let root = tempfile::tempdir().unwrap();
+    let (mut model, config) = small_model(&device);
+    let mut nan = vec![0.5f32; 64 * 3 * 7 * 7];
+    nan[7] = f32::NAN;
+    let poisoned = burn_store::bridge::from_data(
+        burn::tensor::TensorData::new(nan, [64, 3, 7, 7]),
+        "backbone.conv1.weight".into(),
+        None,
+    );
+    let applied = model.apply(vec![poisoned], None, None, true);
+    assert_eq!(applied.applied, ["backbone.conv1.weight"]);
+    checkpoint::save_act(root.path(), &meta(&config), &model).unwrap();
+    let err = checkpoint::load_act(root.path(), &device, None).unwrap_err();
+    assert!(matches!(err, CheckpointError::Weights { .. }), "{err}");
+    let message = err.to_string();
+    assert!(
+        message.contains("NaN") && message.contains("backbone.conv1.weight"),
+        "{message}"
+    );
+}
+
+#[test]
 fn truncated_weights_are_an_error() {
     let device = Device::flex();
     let root = tempfile::tempdir().unwrap();
@@ -189,10 +214,15 @@ fn version_representation_and_stats_are_checked() {
         "{err}"
     );
     edit_config(root.path(), |j| j["format_version"] = 2.into());
-    assert!(matches!(
-        checkpoint::load(root.path(), &device),
-        Err(CheckpointError::Version { found: 2 })
-    ));
+    let err = checkpoint::load(root.path(), &device).err().unwrap();
+    assert!(
+        matches!(err.root(), CheckpointError::Version { found: 2 }),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains("config.json"),
+        "names the file: {err}"
+    );
 
     let (model, config) = small_model(&device);
     let mut bad = meta(&config);

@@ -158,6 +158,7 @@ fn valid_meta(m: &CheckpointMeta) -> Result<(), String> {
 fn names_file_or_field(e: &CheckpointError, file: &str, fields: &[String]) -> Result<(), String> {
     let message = e.to_string();
     let ok = match e {
+        CheckpointError::InFile { path, .. } => path.contains(file),
         CheckpointError::Io { .. }
         | CheckpointError::Json { .. }
         | CheckpointError::Weights { .. } => message.contains(file),
@@ -323,6 +324,7 @@ fn fixture(name: &str) -> Option<Vec<u8>> {
 fn lerobot_names(e: &LerobotImportError, file: &str, fields: &[String]) -> Result<(), String> {
     let message = e.to_string();
     let ok = match e {
+        LerobotImportError::InFile { path, .. } => path.display().to_string().contains(file),
         LerobotImportError::Config { .. } => message.contains(file),
         LerobotImportError::Unsupported { field, .. } => !field.is_empty(),
         LerobotImportError::UnknownConfigFields(fields) => !fields.is_empty(),

@@ -179,8 +179,8 @@ fn bad_checkpoints_and_frames_are_refused() {
     let err = BarePolicy::from_static(&newer, ckpt.weights).unwrap_err();
     assert!(
         matches!(
-            err,
-            BareError::Checkpoint(CheckpointError::Version { found: 2 })
+            &err,
+            BareError::Checkpoint(e) if matches!(e.root(), CheckpointError::Version { found: 2 })
         ),
         "{err}"
     );

@@ -61,6 +61,14 @@ pub enum CheckpointError {
     /// The model config cannot build a network.
     #[error("model config: {0}")]
     Model(String),
+    /// A version, statistics or model-config refusal, with the file it came from.
+    #[error("{path}: {source}")]
+    InFile {
+        /// The `config.json` (a path, or what names bytes held in memory).
+        path: String,
+        /// The refusal.
+        source: alloc::boxed::Box<CheckpointError>,
+    },
     /// `model.bpk` is unreadable or truncated, or its tensors do not match the model
     /// (missing, unused, or wrongly shaped).
     #[error("{path}: {message}")]
@@ -70,4 +78,25 @@ pub enum CheckpointError {
         /// burn's message, naming the tensors.
         message: String,
     },
+}
+
+impl CheckpointError {
+    /// The refusal with `path` attached, for the variants that carry no path of their own.
+    pub fn in_file(self, path: &str) -> Self {
+        match self {
+            e @ (Self::Version { .. } | Self::Stats { .. } | Self::Model(_)) => Self::InFile {
+                path: path.into(),
+                source: alloc::boxed::Box::new(e),
+            },
+            e => e,
+        }
+    }
+
+    /// The refusal itself, without the file [`CheckpointError::InFile`] wraps it in.
+    pub fn root(&self) -> &Self {
+        match self {
+            Self::InFile { source, .. } => source.root(),
+            e => e,
+        }
+    }
 }

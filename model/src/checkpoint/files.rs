@@ -107,23 +107,54 @@ pub fn load(dir: &Path, device: &Device) -> Result<Checkpoint, CheckpointError> 
         message: e.to_string(),
     };
     let record = ModuleRecord::load(&weights).map_err(weights_err)?;
+    let config_file = dir.join(CONFIG_FILE).display().to_string();
+    let model_err =
+        |e: &dyn std::fmt::Display| CheckpointError::Model(e.to_string()).in_file(&config_file);
     let network = match &meta.network {
         NetworkConfig::Act(config) => {
-            let model =
-                Act::new(config, device).map_err(|e| CheckpointError::Model(e.to_string()))?;
-            Network::Act(Box::new(
-                model.try_load_record(record).map_err(weights_err)?,
-            ))
+            let model = Act::new(config, device).map_err(|e| model_err(&e))?;
+            let model = model.try_load_record(record).map_err(weights_err)?;
+            all_finite(&model, &weights)?;
+            Network::Act(Box::new(model))
         }
         NetworkConfig::Diffusion(config) => {
-            let model = DiffusionPolicy::new(config.clone(), device)
-                .map_err(|e| CheckpointError::Model(e.to_string()))?;
-            Network::Diffusion(Box::new(
-                model.try_load_record(record).map_err(weights_err)?,
-            ))
+            let model = DiffusionPolicy::new(config.clone(), device).map_err(|e| model_err(&e))?;
+            let model = model.try_load_record(record).map_err(weights_err)?;
+            all_finite(&model, &weights)?;
+            Network::Diffusion(Box::new(model))
         }
     };
     Ok(Checkpoint { meta, network })
+}
+
+/// Refuse weights holding NaN or an infinity: such a network loads, then predicts NaN
+/// actions, which a robot must never be handed. One tensor is read at a time.
+fn all_finite<M: burn_store::ModuleSnapshot>(
+    model: &M,
+    weights: &Path,
+) -> Result<(), CheckpointError> {
+    let bad: Vec<String> = model
+        .collect(None, None, true)
+        .into_iter()
+        .filter(|t| {
+            burn_store::bridge::to_data(t)
+                .ok()
+                .and_then(|d| d.try_to_vec::<f32>().ok())
+                .is_some_and(|v| v.iter().any(|x| !x.is_finite()))
+        })
+        .map(|t| t.name.clone())
+        .collect();
+    if bad.is_empty() {
+        return Ok(());
+    }
+    Err(CheckpointError::Weights {
+        path: weights.display().to_string(),
+        message: format!(
+            "{} tensors hold NaN or infinite values: {}",
+            bad.len(),
+            bad.join(", ")
+        ),
+    })
 }
 
 /// Load an ACT checkpoint, refusing another arch or (when given) another representation.

@@ -338,10 +338,11 @@ pub fn parse_meta(text: &str, file: &str) -> Result<CheckpointMeta, CheckpointEr
     if version.format_version != FORMAT_VERSION {
         return Err(CheckpointError::Version {
             found: version.format_version,
-        });
+        }
+        .in_file(file));
     }
     let meta: CheckpointMeta = serde_json::from_str(text).map_err(json_err)?;
-    meta.validate()?;
+    meta.validate().map_err(|e| e.in_file(file))?;
     Ok(meta)
 }
 

@@ -158,6 +158,10 @@ pub struct ParsedActConfig {
 
 /// Parse the text of a LeRobot ACT `config.json`.
 pub fn parse_act_config(text: &str, path: &Path) -> Result<ParsedActConfig, LerobotImportError> {
+    parse_fields(text, path).map_err(|e| e.in_file(path))
+}
+
+fn parse_fields(text: &str, path: &Path) -> Result<ParsedActConfig, LerobotImportError> {
     let raw: LerobotActConfig =
         serde_json::from_str(text).map_err(|e| LerobotImportError::Config {
             path: path.to_owned(),
@@ -539,20 +543,23 @@ mod tests {
         );
         let unknown = parse_act_config(&format!(r#"{base}, "shiny_new_option": 1}}"#), p);
         assert!(
-            matches!(unknown, Err(LerobotImportError::UnknownConfigFields(f)) if f == ["shiny_new_option"])
+            matches!(unknown.as_ref().map_err(LerobotImportError::root), Err(LerobotImportError::UnknownConfigFields(f)) if f == ["shiny_new_option"])
         );
         let dilated = parse_act_config(
             &format!(r#"{base}, "replace_final_stride_with_dilation": true}}"#),
             p,
         );
         assert!(
-            matches!(dilated, Err(LerobotImportError::Unsupported { field, .. }) if field == "replace_final_stride_with_dilation")
+            matches!(dilated.as_ref().map_err(LerobotImportError::root), Err(LerobotImportError::Unsupported { field, .. }) if field == "replace_final_stride_with_dilation")
         );
         let glu = parse_act_config(&format!(r#"{base}, "feedforward_activation": "glu"}}"#), p);
-        assert!(matches!(glu, Err(LerobotImportError::Unsupported { .. })));
+        assert!(matches!(
+            glu.as_ref().map_err(LerobotImportError::root),
+            Err(LerobotImportError::Unsupported { .. })
+        ));
         let backbone = parse_act_config(&format!(r#"{base}, "vision_backbone": "resnet34"}}"#), p);
         assert!(matches!(
-            backbone,
+            backbone.as_ref().map_err(LerobotImportError::root),
             Err(LerobotImportError::Unsupported { .. })
         ));
     }

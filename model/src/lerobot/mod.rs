@@ -96,6 +96,37 @@ pub enum LerobotImportError {
     /// The model could not be built from the parsed config.
     #[error("invalid model config: {0}")]
     Model(String),
+    /// A config refusal (an option, unknown fields, the model), with the file it came from.
+    #[error("{path}: {source}")]
+    InFile {
+        /// The `config.json`.
+        path: PathBuf,
+        /// The refusal.
+        source: Box<LerobotImportError>,
+    },
+}
+
+impl LerobotImportError {
+    /// The refusal with `path` attached, for the variants that carry no path of their own.
+    pub fn in_file(self, path: &Path) -> Self {
+        match self {
+            e @ (Self::Unsupported { .. } | Self::UnknownConfigFields(_) | Self::Model(_)) => {
+                Self::InFile {
+                    path: path.to_owned(),
+                    source: Box::new(e),
+                }
+            }
+            e => e,
+        }
+    }
+
+    /// The refusal itself, without the file [`LerobotImportError::InFile`] wraps it in.
+    pub fn root(&self) -> &Self {
+        match self {
+            Self::InFile { source, .. } => source.root(),
+            e => e,
+        }
+    }
 }
 
 /// A checkpoint tensor converted to f32, PyTorch layout (row-major, PyTorch shape).

@@ -147,6 +147,10 @@ pub fn parse_diffusion_config(
     text: &str,
     path: &Path,
 ) -> Result<ParsedDiffusionConfig, LerobotImportError> {
+    parse_fields(text, path).map_err(|e| e.in_file(path))
+}
+
+fn parse_fields(text: &str, path: &Path) -> Result<ParsedDiffusionConfig, LerobotImportError> {
     let raw: LerobotDiffusionConfig =
         serde_json::from_str(text).map_err(|e| LerobotImportError::Config {
             path: path.to_owned(),
@@ -349,12 +353,12 @@ mod tests {
         assert_eq!(ok.camera_keys, ["observation.images.a"]);
         let unknown = parse_diffusion_config(&format!("{{{base}, \"wat\": 1}}"), path);
         assert!(matches!(
-            unknown,
+            unknown.as_ref().map_err(LerobotImportError::root),
             Err(LerobotImportError::UnknownConfigFields(_))
         ));
         let resize = parse_diffusion_config(&format!("{{{base}, \"resize_shape\": [8, 8]}}"), path);
         assert!(matches!(
-            resize,
+            resize.as_ref().map_err(LerobotImportError::root),
             Err(LerobotImportError::Unsupported { .. })
         ));
         let env = base.replace("\"STATE\", \"shape\": [6]}", "\"STATE\", \"shape\": [6]}, \"observation.environment_state\": {\"type\": \"ENV\", \"shape\": [2]}");
