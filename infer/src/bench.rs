@@ -163,15 +163,16 @@ pub fn bench_network(
     };
     let deploy_path = deploy_path(&network);
     let [h, w] = image_hw;
+    let steps = network.n_obs_steps();
     let input = || NormalizedInput {
         state: Some(host_tensor(
-            signed_values("bench.state", network.state_dim()),
-            [1, network.state_dim()],
+            signed_values("bench.state", steps * network.state_dim()),
+            [1, steps, network.state_dim()],
             &device,
         )),
         images: host_tensor(
-            unit_values("bench.images", 2 * 3 * h * w),
-            [1, 2, 3, h, w],
+            unit_values("bench.images", steps * 2 * 3 * h * w),
+            [1, steps, 2, 3, h, w],
             &device,
         ),
         noise: None,

@@ -46,6 +46,53 @@ pub enum InferError {
         /// What is missing and how to supply it.
         why: String,
     },
+    /// A LeRobot checkpoint, which does not record how its actions are represented, loaded
+    /// without being told: decoding with a guessed representation would give wrong poses.
+    #[error(
+        "{dir}: a LeRobot checkpoint does not record how its actions are represented; pass \
+         `--repr NAME` (LoadOptions::representation), e.g. `--repr relT+relO`, or write \
+         {sidecar} into the checkpoint directory, e.g. {{\"action_representation\": \"relT+relO\"}} \
+         (names: relT+relO, absT+absO, absT+relO, relT+absO, zeromimic-euler)",
+        sidecar = crate::repr_sidecar::SIDECAR_FILE
+    )]
+    MissingRepresentation {
+        /// The checkpoint directory.
+        dir: PathBuf,
+    },
+    /// The representation sidecar of a LeRobot checkpoint is unreadable, or names another
+    /// representation than the caller asked for.
+    #[error("{path}: {why}")]
+    RepresentationSidecar {
+        /// The sidecar file.
+        path: PathBuf,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// Something in a batch file is refused: the file, and the error about one of its tensors.
+    #[error("{path}: {source}")]
+    Batch {
+        /// The batch file.
+        path: PathBuf,
+        /// What is wrong (names the tensor).
+        source: Box<InferError>,
+    },
+    /// A batch tensor's observation-history axis does not hold the policy's `n_obs_steps`.
+    #[error(
+        "input `{name}` has shape {shape:?}, {steps} observation step(s); the policy takes \
+         n_obs_steps = {expected} (expected {layout})"
+    )]
+    ObservationSteps {
+        /// The tensor's key.
+        name: String,
+        /// Its shape.
+        shape: Vec<usize>,
+        /// The steps it holds (1 for a layout without the history axis).
+        steps: usize,
+        /// The policy's `n_obs_steps`.
+        expected: usize,
+        /// The layouts accepted for this key.
+        layout: String,
+    },
     /// A named input tensor is absent.
     #[error("input `{0}` is missing")]
     MissingInput(String),

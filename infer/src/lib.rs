@@ -22,6 +22,7 @@ pub mod overlay;
 pub mod policy;
 pub mod predict_file;
 pub mod preprocess;
+pub mod repr_sidecar;
 
 pub use checkpoint::{Arch, CheckpointFormat};
 pub use chunk::Chunk;

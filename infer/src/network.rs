@@ -18,14 +18,15 @@ pub enum Network {
     Diffusion(Box<DiffusionPolicy>),
 }
 
-/// One batch in the network's normalized space.
+/// One batch in the network's normalized space, with the observation-history axis `T` of
+/// LeRobot's Diffusion Policy batches (`T` = [`Network::n_obs_steps`]: 1 for ACT).
 #[derive(Debug, Clone)]
 pub struct NormalizedInput {
-    /// `[B, state_dim]`; `None` only for an ACT without a state input.
-    pub state: Option<Tensor<2>>,
-    /// `[B, n_cameras, 3, H, W]`, cameras in the network's order, already normalized the way
-    /// the network was trained (ImageNet statistics for this project's checkpoints).
-    pub images: Tensor<5>,
+    /// `[B, T, state_dim]`; `None` only for an ACT without a state input.
+    pub state: Option<Tensor<3>>,
+    /// `[B, T, n_cameras, 3, H, W]`, cameras in the network's order, already normalized the
+    /// way the network was trained (ImageNet statistics for this project's checkpoints).
+    pub images: Tensor<6>,
     /// DP only: the prior sample `[B, horizon, action_dim]`; `None` draws it from the seed.
     pub noise: Option<Tensor<3>>,
     /// DP only: the seed of every random draw when `noise` is `None` (and of DDPM's per-step
@@ -79,6 +80,15 @@ impl Network {
         }
     }
 
+    /// Observations per input, oldest first: DP's `n_obs_steps` (its global conditioning is
+    /// sized for that many), 1 for ACT.
+    pub fn n_obs_steps(&self) -> usize {
+        match self {
+            Self::Act(_) => 1,
+            Self::Diffusion(m) => m.config().n_obs_steps,
+        }
+    }
+
     /// Steps of [`forward`](Self::forward)'s output: ACT's chunk, DP's whole horizon.
     pub fn output_steps(&self) -> usize {
         match self {
@@ -113,15 +123,19 @@ impl Network {
     pub fn forward(&self, input: NormalizedInput) -> Result<Tensor<3>, InferError> {
         self.check(&input)?;
         Ok(match self {
-            Self::Act(m) => m.forward_inference(input.images, input.state)?,
+            Self::Act(m) => {
+                // `check` made T = 1: ACT observes one step.
+                let [b, _, n, c, h, w] = input.images.dims();
+                let state = input.state.map(|s| s.reshape([b, self.state_dim()]));
+                m.forward_inference(input.images.reshape([b, n, c, h, w]), state)?
+            }
             Self::Diffusion(m) => {
-                let [b, n, c, h, w] = input.images.dims();
                 let state = input
                     .state
                     .ok_or_else(|| InferError::MissingInput("observation.state".into()))?;
                 let observation = DiffusionObservation {
-                    state: state.reshape([b, 1, self.state_dim()]),
-                    images: input.images.reshape([b, 1, n, c, h, w]),
+                    state,
+                    images: input.images,
                 };
                 let cond = m.global_conditioning(&observation, &[]);
                 match input.noise {
@@ -135,9 +149,10 @@ impl Network {
     /// Every shape and value check of [`forward`](Self::forward).
     pub fn check(&self, input: &NormalizedInput) -> Result<(), InferError> {
         let dims = input.images.dims();
-        let [b, n, c, h, w] = dims;
+        let [b, t, n, c, h, w] = dims;
+        let steps = self.n_obs_steps();
         let hw_ok = self.required_image_hw().is_none_or(|r| r == [h, w]);
-        if b == 0 || n != self.n_cameras() || c != 3 || h == 0 || w == 0 || !hw_ok {
+        if b == 0 || t != steps || n != self.n_cameras() || c != 3 || h == 0 || w == 0 || !hw_ok {
             let hw = match self.required_image_hw() {
                 Some([h, w]) => format!("{h}, {w}"),
                 None => "H, W".into(),
@@ -145,19 +160,19 @@ impl Network {
             return Err(InferError::InputShape {
                 name: "observation.images".into(),
                 shape: dims.to_vec(),
-                expected: format!("[B ≥ 1, {}, 3, {hw}]", self.n_cameras()),
+                expected: format!("[B ≥ 1, {steps}, {}, 3, {hw}]", self.n_cameras()),
             });
         }
         check_finite("observation.images", &input.images)?;
         match (&input.state, self.state_dim()) {
             (None, 0) => {}
-            (Some(s), n) if n > 0 && s.dims() == [b, n] => check_finite("observation.state", s)?,
+            (Some(s), n) if n > 0 && s.dims() == [b, t, n] => check_finite("observation.state", s)?,
             (None, _) => return Err(InferError::MissingInput("observation.state".into())),
             (Some(s), n) => {
                 return Err(InferError::InputShape {
                     name: "observation.state".into(),
                     shape: s.dims().to_vec(),
-                    expected: format!("[{b}, {n}]"),
+                    expected: format!("[{b}, {t}, {n}]"),
                 });
             }
         }

@@ -26,6 +26,7 @@ use crate::error::InferError;
 use crate::lerobot_stats::read_lerobot_stats;
 use crate::network::{Network, NormalizedInput, host_tensor};
 use crate::preprocess::{ImageNormalization, ImagePrep, ResizeRule};
+use crate::repr_sidecar::lerobot_representation;
 
 /// How to load and run a policy. `Default` is right for the project's checkpoints.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -33,8 +34,9 @@ pub struct LoadOptions {
     /// Refuse a checkpoint of the other arch.
     pub expect_arch: Option<Arch>,
     /// Project checkpoints: refuse one trained with another representation. LeRobot
-    /// checkpoints (which do not record one): the representation to decode with, default
-    /// [`ActionRepr::default`] (`relT+relO`, the project's dataset default).
+    /// checkpoints (which do not record one): the representation to decode with, required
+    /// unless the directory holds a [`SIDECAR_FILE`](crate::repr_sidecar::SIDECAR_FILE)
+    /// (and then it must agree with it).
     pub representation: Option<ActionRepr>,
     /// Statistics for a LeRobot checkpoint without a normalizer file (required then); refused
     /// for checkpoints that carry their own.
@@ -202,14 +204,18 @@ impl Policy {
         let mut pixels = Vec::with_capacity(2 * 3 * (w * h) as usize);
         self.prep[0].write_chw("current", current, &mut pixels)?;
         self.prep[1].write_chw("goal", goal, &mut pixels)?;
-        let images = host_tensor(pixels, [1, 2, 3, h as usize, w as usize], &self.device);
+        // One observation: a network observing `n_obs_steps` > 1 steps gets it repeated, as
+        // LeRobot fills its observation queue with copies of an episode's first observation.
+        let steps = self.network.n_obs_steps();
+        let (h, w) = (h as usize, w as usize);
+        let images = host_tensor(pixels.repeat(steps), [1, steps, 2, 3, h, w], &self.device);
         let state = (self.network.state_dim() > 0).then(|| {
             let raw = self.info.representation.state(pose_in_camera);
             let values: Vec<f32> = match &self.info.normalization.state {
                 Some(stats) => stats.normalize(&raw).iter().map(|&v| v as f32).collect(),
                 None => raw.iter().map(|&v| v as f32).collect(),
             };
-            host_tensor(values, [1, raw.len()], &self.device)
+            host_tensor(values.repeat(steps), [1, steps, raw.len()], &self.device)
         });
         let output = self.network.forward(NormalizedInput {
             state,
@@ -294,9 +300,9 @@ fn lerobot_facts(
     loaded: &LoadedNetwork,
     options: &LoadOptions,
 ) -> Result<(ActionRepr, Normalization, Vec<ImageNormalization>), InferError> {
+    let representation = lerobot_representation(dir, options.representation)?;
     let net = &loaded.network;
     let stats = read_lerobot_stats(dir, &loaded.camera_keys, net.state_dim(), net.action_dim())?;
-    let representation = options.representation.unwrap_or_default();
     match (stats, &options.normalization) {
         (Some(stats), None) if options.image_normalization.is_none() => {
             Ok((representation, stats.normalization, stats.images))

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use burn::tensor::Device;
 
-use crate::batch_io::{read_inputs, write_outputs};
+use crate::batch_io::{in_file, read_inputs, write_outputs};
 use crate::checkpoint::{LoadedNetwork, load_network};
 use crate::error::InferError;
 
@@ -50,8 +50,17 @@ pub fn predict_batch(
     executed_only: bool,
     device: &Device,
 ) -> Result<BatchPrediction, InferError> {
-    let input = read_inputs(inputs, &loaded.camera_keys, seed, device)?;
-    let mut action = loaded.network.forward(input)?;
+    let network = &loaded.network;
+    let input = read_inputs(
+        inputs,
+        &loaded.camera_keys,
+        network.n_obs_steps(),
+        seed,
+        device,
+    )?;
+    // Checked here as well as in `forward` so that a refused tensor names the file.
+    network.check(&input).map_err(in_file(inputs))?;
+    let mut action = network.forward(input)?;
     if executed_only {
         let (first, count) = loaded.network.executed_steps();
         action = action.narrow(1, first, count);

@@ -5,5 +5,7 @@ mod common;
 mod embedded;
 mod fast_act;
 mod image_cli;
+mod lerobot_repr;
+mod obs_history;
 mod policy_api;
 mod predict_cli;

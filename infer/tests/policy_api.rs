@@ -299,7 +299,12 @@ fn bad_inputs_get_typed_errors() {
     .unwrap();
     assert!(exact.predict(&big, &goal, &pose()).is_err());
 
-    // Another representation than the checkpoint's.
+    // The checkpoint's own representation, named: fine. Another: refused.
+    let agreeing = LoadOptions {
+        representation: Some(ActionRepr::RelTRelO),
+        ..LoadOptions::default()
+    };
+    assert!(Policy::load_with(&dir, &agreeing).is_ok());
     let err = Policy::load_with(
         &dir,
         &LoadOptions {
@@ -344,16 +349,21 @@ fn a_non_finite_chunk_is_an_error() {
     let config = ActConfig::small();
     let device = Device::flex();
     let mut model = Act::new(&config, &device).unwrap();
-    model.action_head.bias = Some(Param::from_tensor(Tensor::<1>::full(
-        [6],
-        f32::NAN,
-        &device,
-    )));
     let m = meta(
         NetworkConfig::Act(config),
         ActionRepr::RelTRelO,
         act_stats(10),
     );
+    // NaN weights are refused at load, naming the tensor.
+    let bias = |v: f32| Some(Param::from_tensor(Tensor::<1>::full([6], v, &device)));
+    model.action_head.bias = bias(f32::NAN);
+    save_act(&dir, &m, &model).unwrap();
+    let err = Policy::load(&dir).unwrap_err();
+    assert!(err.to_string().contains("action_head.bias"), "{err}");
+    // Finite weights whose output overflows load, and the chunk is refused.
+    model.action_head.bias = bias(f32::MAX);
+    let weight = model.action_head.weight.val().ones_like() * f32::MAX;
+    model.action_head.weight = Param::from_tensor(weight);
     save_act(&dir, &m, &model).unwrap();
     let policy = Policy::load(&dir).unwrap();
     let err = policy.predict(&frame(1), &frame(2), &pose()).unwrap_err();
@@ -370,7 +380,12 @@ fn lerobot_checkpoint_with_its_normalizer_file() {
     let tmp = tempfile::tempdir().unwrap();
     let lerobot = tmp.path().join("lerobot");
     common::lerobot_checkpoint("act_small", &lerobot);
-    let err = Policy::load(&lerobot).unwrap_err();
+    // LeRobot checkpoints do not record their representation.
+    let options = LoadOptions {
+        representation: Some(ActionRepr::RelTRelO),
+        ..LoadOptions::default()
+    };
+    let err = Policy::load_with(&lerobot, &options).unwrap_err();
     assert!(matches!(err, InferError::MissingStats { .. }), "{err}");
 
     let stats = act_stats(10);
@@ -404,7 +419,7 @@ fn lerobot_checkpoint_with_its_normalizer_file() {
         &tensors,
     )
     .unwrap();
-    let from_lerobot = Policy::load(&lerobot).expect("LeRobot load");
+    let from_lerobot = Policy::load_with(&lerobot, &options).expect("LeRobot load");
     assert_eq!(from_lerobot.info().format, CheckpointFormat::Lerobot);
     assert_eq!(from_lerobot.info().image_size, (456, 256));
 

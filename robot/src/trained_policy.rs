@@ -21,8 +21,9 @@ pub struct TrainedPolicy {
 }
 
 impl TrainedPolicy {
-    /// Load `dir` with the default options: the checkpoint's own representation, images of the
-    /// trained aspect ratio resized to the trained size.
+    /// Load `dir` with the default options: the checkpoint's own representation (a LeRobot
+    /// checkpoint's from its `zeromimic_repr.json`, see [`zm_infer::repr_sidecar`]), images of
+    /// the trained aspect ratio resized to the trained size.
     pub fn load(dir: &Path) -> Result<Self, PolicyError> {
         Self::load_with(dir, &LoadOptions::default())
     }

@@ -25,8 +25,11 @@ pub struct PolicyArgs {
     /// Accept grayscale (R = G = B) images.
     #[arg(long)]
     pub allow_gray: bool,
-    /// Action representation: a LeRobot checkpoint's (default relT+relO), or the one a project
-    /// checkpoint must have.
+    /// Action representation (relT+relO, absT+absO, absT+relO, relT+absO, zeromimic-euler).
+    /// Required for a LeRobot checkpoint, which does not record one, unless its directory holds
+    /// zeromimic_repr.json ({"action_representation": NAME}), which it must then agree with. A
+    /// project checkpoint records its own: --repr must agree with it. Not used by --inputs,
+    /// whose output stays in normalized space.
     #[arg(long, value_parser = super::predict::repr)]
     pub repr: Option<ActionRepr>,
 }

@@ -5,6 +5,8 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
+use zm_core::action::ActionRepr;
+use zm_infer::LoadOptions;
 use zm_robot::eval::PolicyChoice;
 use zm_robot::grasp::SelectionMode;
 use zm_robot::trained_policy::TrainedPolicy;
@@ -47,6 +49,12 @@ pub struct Common {
     /// A checkpoint directory trained by zm-train (or a LeRobot one).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
+    /// With --checkpoint: its action representation (relT+relO, absT+absO, absT+relO,
+    /// relT+absO, zeromimic-euler). Required for a LeRobot checkpoint, which does not record
+    /// one, unless its directory holds zeromimic_repr.json ({"action_representation": NAME});
+    /// a project checkpoint records its own, which this must agree with.
+    #[arg(long, requires = "checkpoint", value_parser = repr)]
+    pub repr: Option<ActionRepr>,
     /// The post-grasp policy (default: trained with --checkpoint, zero without).
     #[arg(long, value_enum)]
     pub policy: Option<PolicyArg>,
@@ -83,6 +91,11 @@ pub fn image_size(text: &str) -> Result<[u32; 2]> {
     Ok(size)
 }
 
+/// `--repr NAME`.
+fn repr(text: &str) -> Result<ActionRepr, String> {
+    text.parse::<ActionRepr>().map_err(|e| e.to_string())
+}
+
 /// The post-grasp policy the options name.
 pub fn policy_choice(common: &Common) -> Result<PolicyChoice> {
     let checkpoint = || -> Result<Arc<TrainedPolicy>> {
@@ -90,7 +103,11 @@ pub fn policy_choice(common: &Common) -> Result<PolicyChoice> {
             .checkpoint
             .as_ref()
             .context("--policy trained and vrb-like need --checkpoint DIR")?;
-        Ok(Arc::new(TrainedPolicy::load(dir)?))
+        let options = LoadOptions {
+            representation: common.repr,
+            ..LoadOptions::default()
+        };
+        Ok(Arc::new(TrainedPolicy::load_with(dir, &options)?))
     };
     let default = if common.checkpoint.is_some() {
         PolicyArg::Trained
