@@ -543,7 +543,7 @@ mod tests {
         );
         let unknown = parse_act_config(&format!(r#"{base}, "shiny_new_option": 1}}"#), p);
         assert!(
-            matches!(unknown.as_ref().map_err(LerobotImportError::root), Err(LerobotImportError::UnknownConfigFields(f)) if f == ["shiny_new_option"])
+            matches!(unknown.as_ref().map_err(LerobotImportError::root), Err(LerobotImportError::UnknownConfigFields(f)) if *f == ["shiny_new_option"])
         );
         let dilated = parse_act_config(
             &format!(r#"{base}, "replace_final_stride_with_dilation": true}}"#),
