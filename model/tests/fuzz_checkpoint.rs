@@ -17,11 +17,10 @@ use burn::tensor::Device;
 use zm_core::action::ActionRepr;
 use zm_model::act::{Act, ActConfig};
 use zm_model::checkpoint::{
-    self, CONFIG_FILE, CheckpointError, CheckpointMeta, FeatureStats, ImageSize, NetworkConfig,
-    Normalization, WEIGHTS_FILE,
+    self, CONFIG_FILE, CheckpointMeta, FeatureStats, ImageSize, NetworkConfig, Normalization,
+    WEIGHTS_FILE,
 };
 use zm_model::diffusion::DiffusionConfig;
-use zm_model::lerobot::LerobotImportError;
 use zm_model::lerobot::act::parse_act_config;
 use zm_model::lerobot::diffusion::parse_diffusion_config;
 use zm_test_support::fuzz::{self, Verdict, verdict};
@@ -153,61 +152,6 @@ fn valid_meta(m: &CheckpointMeta) -> Result<(), String> {
         .map_err(|e| format!("rewritten, it is refused: {e}"))
 }
 
-/// A refusal names the file it read; a check past parsing names its field instead (the
-/// statistic, the version, or a field of the model config).
-fn names_file_or_field(e: &CheckpointError, file: &str, fields: &[String]) -> Result<(), String> {
-    let message = e.to_string();
-    let ok = match e {
-        CheckpointError::InFile { path, .. } => path.contains(file),
-        CheckpointError::Io { .. }
-        | CheckpointError::Json { .. }
-        | CheckpointError::Weights { .. } => message.contains(file),
-        CheckpointError::Version { .. } => message.contains("format_version"),
-        CheckpointError::Stats { feature, .. } => feature == "state" || feature == "action",
-        CheckpointError::Model(_) => fields.iter().any(|f| message.contains(f.as_str())),
-        _ => false,
-    };
-    if ok {
-        Ok(())
-    } else {
-        Err(format!(
-            "the error names neither {file} nor a field: {message}"
-        ))
-    }
-}
-
-/// Every key of every seed's `model` object: the field names a model error may name.
-fn model_fields(seeds: &[Vec<u8>]) -> Vec<String> {
-    let mut fields: Vec<String> = seeds
-        .iter()
-        .filter_map(|s| serde_json::from_slice::<serde_json::Value>(s).ok())
-        .filter_map(|v| v.get("model").and_then(|m| m.as_object()).cloned())
-        .flat_map(|m| m.keys().cloned().collect::<Vec<_>>())
-        .collect();
-    // The checkpoint's own sizes, outside `model`.
-    fields.extend(["image_size", "image"].map(str::to_owned));
-    fields.sort();
-    fields.dedup();
-    fields
-}
-
-fn judge(
-    result: Result<CheckpointMeta, CheckpointError>,
-    file: &str,
-    fields: &[String],
-) -> Verdict {
-    match result {
-        Ok(m) => match valid_meta(&m) {
-            Ok(()) => Verdict::Accepted,
-            Err(why) => Verdict::Breach(format!("accepted an invalid config: {why}")),
-        },
-        Err(e) => match names_file_or_field(&e, file, fields) {
-            Ok(()) => Verdict::Refused,
-            Err(why) => Verdict::Breach(why),
-        },
-    }
-}
-
 /// An edit of a seed's JSON.
 type Edit = fn(&mut serde_json::Value);
 
@@ -240,7 +184,6 @@ fn fuzz_checkpoint() {
         .unwrap()
         .into_bytes();
     let seeds = [written, no_state, diffusion];
-    let fields = model_fields(&seeds);
     let case_dir = root.path().join("case");
     std::fs::create_dir_all(&case_dir).unwrap();
     let case = case_dir.join(CONFIG_FILE);
@@ -248,7 +191,8 @@ fn fuzz_checkpoint() {
         if let Err(e) = std::fs::write(&case, bytes) {
             return Verdict::Breach(format!("cannot write the case: {e}"));
         }
-        judge(checkpoint::read_meta(&case_dir), CONFIG_FILE, &fields)
+        // Every refusal names the file it read.
+        verdict(checkpoint::read_meta(&case_dir), &[CONFIG_FILE], valid_meta)
     };
     for (i, seed) in seeds.iter().enumerate() {
         assert_eq!(read(seed), Verdict::Accepted, "seed {i}");
@@ -320,44 +264,6 @@ fn fixture(name: &str) -> Option<Vec<u8>> {
     std::fs::read(path).ok()
 }
 
-/// A LeRobot refusal names the file when parsing fails, the option or field otherwise.
-fn lerobot_names(e: &LerobotImportError, file: &str, fields: &[String]) -> Result<(), String> {
-    let message = e.to_string();
-    let ok = match e {
-        LerobotImportError::InFile { path, .. } => path.display().to_string().contains(file),
-        LerobotImportError::Config { .. } => message.contains(file),
-        LerobotImportError::Unsupported { field, .. } => !field.is_empty(),
-        LerobotImportError::UnknownConfigFields(fields) => !fields.is_empty(),
-        LerobotImportError::Model(m) => fields.iter().any(|f| m.contains(f.as_str())),
-        _ => false,
-    };
-    if ok {
-        Ok(())
-    } else {
-        Err(format!(
-            "the error names neither {file} nor a field: {message}"
-        ))
-    }
-}
-
-fn lerobot_verdict<T>(
-    result: Result<T, LerobotImportError>,
-    file: &str,
-    fields: &[String],
-    valid: impl FnOnce(&T) -> Result<(), String>,
-) -> Verdict {
-    match result {
-        Ok(v) => match valid(&v) {
-            Ok(()) => Verdict::Accepted,
-            Err(why) => Verdict::Breach(format!("accepted an invalid config: {why}")),
-        },
-        Err(e) => match lerobot_names(&e, file, fields) {
-            Ok(()) => Verdict::Refused,
-            Err(why) => Verdict::Breach(why),
-        },
-    }
-}
-
 #[test]
 fn fuzz_lerobot_checkpoint() {
     let names = ["act_small", "act_full", "diffusion_small", "diffusion_full"];
@@ -373,18 +279,9 @@ fn fuzz_lerobot_checkpoint() {
     let root = tempfile::tempdir().unwrap();
     let case = root.path().join(CONFIG_FILE);
     let file = case.display().to_string();
-    // The fields a model error may name: every top-level key of the fixtures, and the
-    // image.
-    let mut fields: Vec<String> = seeds
-        .iter()
-        .filter_map(|s| serde_json::from_slice::<serde_json::Value>(s).ok())
-        .filter_map(|v| v.as_object().map(|o| o.keys().cloned().collect::<Vec<_>>()))
-        .flatten()
-        .collect();
-    // The sizes read from `input_features` / `output_features`, under their config names.
-    fields.extend(["image", "state_dim", "action_dim"].map(str::to_owned));
     // The case's config is read from its file, as the importers read it, then parsed both ways:
-    // the ACT parser refuses a DP config (and the other way round) with a typed error.
+    // the ACT parser refuses a DP config (and the other way round) with a typed error, which
+    // names the file.
     let read = |bytes: &[u8]| {
         if let Err(e) = std::fs::write(&case, bytes) {
             return Verdict::Breach(format!("cannot write the case: {e}"));
@@ -393,14 +290,14 @@ fn fuzz_lerobot_checkpoint() {
             Ok(b) => String::from_utf8_lossy(&b).into_owned(),
             Err(e) => return Verdict::Breach(format!("cannot read the case: {e}")),
         };
-        let act = lerobot_verdict(parse_act_config(&text, &case), &file, &fields, |p| {
+        let act = verdict(parse_act_config(&text, &case), &[&file], |p| {
             sane_network(&NetworkConfig::Act(p.config.clone()))?;
             match p.image_shape[..] {
                 [3, h, w] if (1..=SANE).contains(&h) && (1..=SANE).contains(&w) => Ok(()),
                 _ => Err(format!("image shape {:?}", p.image_shape)),
             }
         });
-        let dp = lerobot_verdict(parse_diffusion_config(&text, &case), &file, &fields, |p| {
+        let dp = verdict(parse_diffusion_config(&text, &case), &[&file], |p| {
             sane_network(&NetworkConfig::Diffusion(p.config.clone()))
         });
         match (act, dp) {
