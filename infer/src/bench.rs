@@ -150,7 +150,7 @@ pub fn bench_network(
     warmup: usize,
     runs: usize,
 ) -> Result<BenchReport, InferError> {
-    let device = Device::flex();
+    let device = network.device();
     let load_before = load_average();
     let arch = network.arch();
     let params = match &network {
@@ -185,7 +185,7 @@ pub fn bench_network(
             .map(drop)
             .map_err(|e| InferError::Usage(format!("{e:?}")))
     })?;
-    let policy = bench_policy(network, image_hw, device)?;
+    let policy = bench_policy(network, image_hw, device.clone())?;
     let (current, goal, pose) = bench_frames(image_hw);
     let predict_times = time(warmup, runs, || {
         policy.predict(&current, &goal, &pose).map(drop)
@@ -202,7 +202,7 @@ pub fn bench_network(
         network: Timing::of(&network_times),
         predict: Timing::of(&predict_times),
         peak_rss_mib: peak_rss_mib().unwrap_or(f64::NAN),
-        backend: backend(),
+        backend: backend(&device),
         deploy_path,
         load_average: [load_before, load_average()],
     })
@@ -294,7 +294,7 @@ fn deploy_path(network: &Network) -> String {
     }
 }
 
-fn backend() -> Backend {
+fn backend(device: &Device) -> Backend {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {
@@ -306,8 +306,12 @@ fn backend() -> Backend {
         .unwrap_or_else(|| "unknown".into());
     Backend {
         // The workspace's one burn feature set: flex with simd, rayon and the run-time chosen
-        // AVX-512 gemm kernels (x86-v4).
-        name: "burn flex (CPU: simd, rayon, x86-v4)".into(),
+        // AVX-512 gemm kernels (x86-v4); or the GPU device the network was loaded on.
+        name: if zm_model::ops::on_flex(device) {
+            "burn flex (CPU: simd, rayon, x86-v4)".into()
+        } else {
+            format!("burn {device:?}")
+        },
         threads: rayon::current_num_threads(),
         profile: if cfg!(debug_assertions) {
             "debug"

@@ -27,6 +27,9 @@ pub enum InferError {
     /// The project's own checkpoint failed to load (version, arch, shapes, truncated weights).
     #[error("checkpoint: {0}")]
     Checkpoint(#[from] CheckpointError),
+    /// `--device` names a backend this build lacks, or a device the machine does not have.
+    #[error(transparent)]
+    Device(#[from] zm_model::device::DeviceError),
     /// A LeRobot checkpoint failed to import (config, keys, shapes, truncated safetensors).
     #[error("LeRobot checkpoint: {0}")]
     Lerobot(#[from] LerobotImportError),

@@ -1,7 +1,8 @@
 //! [`Network`]: ACT or Diffusion Policy behind one inference call in normalized space, with
 //! every input shape checked first (burn's modules panic on a shape they cannot use).
 
-use burn::tensor::{Tensor, TensorData};
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
 
 use zm_model::diffusion::{DiffusionObservation, DiffusionPolicy};
 
@@ -87,6 +88,15 @@ impl Network {
             Self::Act(_) => 1,
             Self::Diffusion(m) => m.config().n_obs_steps,
         }
+    }
+
+    /// The device the weights live on (inputs go there too).
+    pub fn device(&self) -> Device {
+        let devices = match self {
+            Self::Act(m) => m.model().devices(),
+            Self::Diffusion(m) => m.devices(),
+        };
+        devices.into_iter().next().unwrap_or_else(Device::flex)
     }
 
     /// Steps of [`forward`](Self::forward)'s output: ACT's chunk, DP's whole horizon.

@@ -12,6 +12,7 @@
 
 use std::path::Path;
 use std::sync::{Mutex, PoisonError};
+use zm_model::device::DeviceChoice;
 
 use burn::tensor::Device;
 use image::RgbImage;
@@ -52,6 +53,9 @@ pub struct LoadOptions {
     pub temporal_ensemble_coeff: Option<f64>,
     /// DP: the seed of the prior sample of every call.
     pub seed: u64,
+    /// Where the network runs: burn's flex CPU backend (the default, with the deploy path's
+    /// folded kernels), or a GPU backend this build has.
+    pub device: DeviceChoice,
 }
 
 /// What a loaded policy is and how it feeds its network.
@@ -102,9 +106,9 @@ impl Policy {
         Self::load_with(dir, &LoadOptions::default())
     }
 
-    /// Load with `options`, on the flex CPU backend.
+    /// Load with `options`, on `options.device`.
     pub fn load_with(dir: &Path, options: &LoadOptions) -> Result<Self, InferError> {
-        let device = Device::flex();
+        let device = zm_model::device::open(options.device)?;
         let loaded = load_network(dir, &device)?;
         if let Some(expected) = options.expect_arch.filter(|a| *a != loaded.detected.arch) {
             return Err(InferError::WrongArch {

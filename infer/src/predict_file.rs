@@ -27,8 +27,9 @@ pub fn predict_batch_file(
     output: &Path,
     seed: u64,
     executed_only: bool,
+    device: &Device,
 ) -> Result<BatchPrediction, InferError> {
-    let device = Device::flex();
+    let device = device.clone();
     let loaded = load_network(checkpoint, &device)?;
     let prediction = predict_batch(&loaded, inputs, seed, executed_only, &device)?;
     write_outputs(

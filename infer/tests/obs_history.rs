@@ -65,13 +65,37 @@ fn act_takes_a_one_step_history_axis_and_refuses_two() {
     let one = tmp.path().join("t1.safetensors");
     write(&one, &with_history(&tensors, 1));
     let out = tmp.path().join("out.safetensors");
-    let a = predict_batch_file(&lerobot, &flat, &out, 0, false).expect("[B, 3, H, W]");
-    let b = predict_batch_file(&lerobot, &one, &out, 0, false).expect("[B, 1, 3, H, W]");
+    let a = predict_batch_file(
+        &lerobot,
+        &flat,
+        &out,
+        0,
+        false,
+        &burn::tensor::Device::flex(),
+    )
+    .expect("[B, 3, H, W]");
+    let b = predict_batch_file(
+        &lerobot,
+        &one,
+        &out,
+        0,
+        false,
+        &burn::tensor::Device::flex(),
+    )
+    .expect("[B, 1, 3, H, W]");
     assert_eq!(a, b, "the history axis of one step changes nothing");
 
     let two = tmp.path().join("t2.safetensors");
     write(&two, &with_history(&tensors, 2));
-    let err = predict_batch_file(&lerobot, &two, &out, 0, false).unwrap_err();
+    let err = predict_batch_file(
+        &lerobot,
+        &two,
+        &out,
+        0,
+        false,
+        &burn::tensor::Device::flex(),
+    )
+    .unwrap_err();
     let InferError::Batch { path, source } = &err else {
         panic!("not a batch error: {err}");
     };
@@ -180,7 +204,8 @@ fn diffusion_is_fed_its_whole_observation_history() {
     let inputs = tmp.path().join("in.safetensors");
     write(&inputs, &tensors);
     let out = tmp.path().join("out.safetensors");
-    let got = predict_batch_file(&dir, &inputs, &out, 0, false).expect("[B, 2, ...] batch");
+    let got = predict_batch_file(&dir, &inputs, &out, 0, false, &burn::tensor::Device::flex())
+        .expect("[B, 2, ...] batch");
     assert_eq!(got.shape, [b, 16, 6]);
 
     // The model called directly: steps oldest first, cameras stacked after the step axis.
@@ -219,7 +244,15 @@ fn diffusion_is_fed_its_whole_observation_history() {
     }
     let swapped_file = tmp.path().join("swapped.safetensors");
     write(&swapped_file, &swapped);
-    let other = predict_batch_file(&dir, &swapped_file, &out, 0, false).unwrap();
+    let other = predict_batch_file(
+        &dir,
+        &swapped_file,
+        &out,
+        0,
+        false,
+        &burn::tensor::Device::flex(),
+    )
+    .unwrap();
     assert_ne!(other.values, got.values);
 
     // One step, or three, is not the history this policy conditions on.
@@ -242,7 +275,8 @@ fn diffusion_is_fed_its_whole_observation_history() {
         }
         let file = tmp.path().join(format!("{name}.safetensors"));
         write(&file, &wrong);
-        let err = predict_batch_file(&dir, &file, &out, 0, false).unwrap_err();
+        let err = predict_batch_file(&dir, &file, &out, 0, false, &burn::tensor::Device::flex())
+            .unwrap_err();
         let InferError::Batch { source, .. } = &err else {
             panic!("{err}");
         };

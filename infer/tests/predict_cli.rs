@@ -112,8 +112,15 @@ fn diffusion_executed_steps_are_the_head_of_the_horizon() {
     let inputs = tmp.path().join("in.safetensors");
     common::write_formula_inputs(&expected, Some(16), &inputs);
     let out = tmp.path().join("out.safetensors");
-    let got = zm_infer::predict_file::predict_batch_file(&lerobot, &inputs, &out, 0, true)
-        .expect("predict");
+    let got = zm_infer::predict_file::predict_batch_file(
+        &lerobot,
+        &inputs,
+        &out,
+        0,
+        true,
+        &burn::tensor::Device::flex(),
+    )
+    .expect("predict");
     assert_eq!(got.shape, [2, 10, 6]);
     let want: Vec<f32> = expected.outputs["action"]
         .values
@@ -146,4 +153,42 @@ fn missing_input_is_a_clear_error() {
         stderr.contains("observation.images.current") && stderr.contains("missing"),
         "{stderr}"
     );
+}
+
+/// `--device` names a GPU backend: without the binary's feature that is a clear error, never a
+/// silent run on the CPU.
+#[cfg(not(feature = "wgpu"))]
+#[test]
+fn a_device_this_build_lacks_is_refused_by_name() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let lerobot = tmp.path().join("lerobot");
+    common::lerobot_checkpoint("act_small", &lerobot);
+    let inputs = tmp.path().join("in.safetensors");
+    zm_infer::batch_io::write_outputs(&inputs, &[("observation.state", vec![1, 6], vec![0.0; 6])])
+        .expect("inputs");
+    for command in [&["predict", "--inputs"][..], &["bench", "--json"][..]] {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_zm-infer"));
+        cmd.arg(command[0])
+            .args(["--checkpoint"])
+            .arg(&lerobot)
+            .args(["--device", "wgpu"]);
+        if command[1] == "--inputs" {
+            cmd.arg("--inputs")
+                .arg(&inputs)
+                .arg("--output")
+                .arg(tmp.path().join("out.safetensors"));
+        } else {
+            cmd.arg(command[1]);
+        }
+        let out = cmd.output().expect("run zm-infer");
+        assert!(
+            !out.status.success(),
+            "{command:?} ran without a wgpu backend"
+        );
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("without the `wgpu` feature"),
+            "{command:?}: {stderr}"
+        );
+    }
 }

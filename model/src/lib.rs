@@ -14,6 +14,8 @@ extern crate alloc;
 pub mod act;
 pub mod arch;
 pub mod checkpoint;
+#[cfg(feature = "std")]
+pub mod device;
 pub mod diffusion;
 pub mod fill;
 #[cfg(feature = "std")]

@@ -9,7 +9,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod default_data;
-pub mod device;
+pub use zm_model::device;
 pub mod fused_adamw;
 pub mod metrics;
 pub mod optim;

@@ -53,13 +53,16 @@ pub struct BenchArgs {
     /// Print the report as JSON (otherwise a summary).
     #[arg(long)]
     json: bool,
+    /// Where the network runs: cpu (burn flex), wgpu or cuda (need the binary's feature).
+    #[arg(long, default_value = "cpu")]
+    device: zm_model::device::DeviceChoice,
 }
 
 pub fn run(args: BenchArgs) -> Result<(), InferError> {
     if args.runs == 0 {
         return Err(InferError::Usage("--runs must be at least 1".into()));
     }
-    let device = burn::tensor::Device::flex();
+    let device = zm_model::device::open(args.device)?;
     let (network, image_hw, source) = match (&args.checkpoint, args.arch) {
         (Some(dir), _) => {
             let loaded = load_network(dir, &device)?;

@@ -3,6 +3,7 @@
 use clap::{Args, ValueEnum};
 use zm_core::action::ActionRepr;
 use zm_infer::{InferError, LoadOptions, ResizeRule};
+use zm_model::device::DeviceChoice;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Resize {
@@ -32,6 +33,10 @@ pub struct PolicyArgs {
     /// whose output stays in normalized space.
     #[arg(long, value_parser = super::predict::repr)]
     pub repr: Option<ActionRepr>,
+    /// Where the network runs: cpu (burn flex, with the deploy path's fused kernels), wgpu or
+    /// cuda (need the binary's `wgpu` / `cuda` feature).
+    #[arg(long, default_value = "cpu")]
+    pub device: DeviceChoice,
 }
 
 impl PolicyArgs {
@@ -45,6 +50,7 @@ impl PolicyArgs {
             },
             allow_gray: self.allow_gray,
             seed: self.seed,
+            device: self.device,
             ..LoadOptions::default()
         })
     }

@@ -53,6 +53,7 @@ pub fn run(args: PredictArgs) -> Result<(), InferError> {
             output,
             args.policy.seed,
             args.executed_only,
+            &zm_model::device::open(args.policy.device)?,
         )?;
         eprintln!(
             "wrote action {:?} to {}",

@@ -5,6 +5,7 @@
 
 use std::ops::Deref;
 
+use burn::module::Module;
 use burn::tensor::{Tensor, TensorData};
 use zm_model::act::Act;
 use zm_model::act::position::sinusoid_2d_tensor;
@@ -42,6 +43,11 @@ impl ActNetwork {
     /// Wrap `model`, folding its trunk when it can be (frozen batch norm); otherwise the
     /// module's own forward runs.
     pub fn new(model: Act) -> Self {
+        // The folded kernels are CPU code on host memory: a network on a GPU keeps burn's ops.
+        let on_cpu = model.devices().first().is_some_and(zm_model::ops::on_flex);
+        if !on_cpu {
+            return Self::reference(model);
+        }
         let fast = FastResNet::new(&model.backbone).ok().and_then(|trunk| {
             let proj = fold(&model.encoder_img_feat_input_proj, None).ok()?;
             Some(FastTokens { trunk, proj })

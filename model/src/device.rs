@@ -1,5 +1,6 @@
-//! `--device cpu|wgpu|cuda`: burn's flex CPU backend, or a GPU backend when the binary was
-//! built with its feature and the machine has the device.
+//! `--device cpu|wgpu|cuda` of `zm-train` and `zm-infer`: burn's flex CPU backend, or a GPU
+//! backend when the binary was built with its feature (`wgpu`, `cuda`) and the machine has the
+//! device.
 
 use burn::tensor::Device;
 
@@ -41,7 +42,7 @@ impl std::fmt::Display for DeviceChoice {
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum DeviceError {
     #[error(
-        "--device {0}: this zm-train was built without the `{0}` feature (rebuild with `cargo build --release -p zm-train --features {0}`)"
+        "--device {0}: this binary was built without the `{0}` feature (rebuild it with `cargo build --release -p zm-train -p zm-infer --features {0}`)"
     )]
     NotCompiled(DeviceChoice),
     #[error("--device {0}: no {0} device is available on this machine")]
