@@ -8,6 +8,8 @@
 mod harness;
 #[path = "bridge_serve/model.rs"]
 mod model;
+#[path = "bridge_serve/sessions.rs"]
+mod sessions;
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::SocketAddr;
@@ -434,7 +436,25 @@ fn bridge_serve_serves_the_sim_with_a_private_generated_token() {
         }
         let mut robot = BridgeRobot::connect(BridgeConfig::loopback(address.port(), token))
             .map_err(|e| e.to_string())?;
-        robot.state().map_err(|e| e.to_string())?;
+        let home = robot.state().map_err(|e| e.to_string())?;
+        robot
+            .stop("the first episode is over")
+            .map_err(|e| e.to_string())?;
+        drop(robot);
+        // The stop latched for that client only: the next one starts a new episode, once the
+        // server has seen the first one leave (until then it is busy).
+        let deadline = Instant::now() + READ_TIMEOUT;
+        let mut robot = loop {
+            match BridgeRobot::connect(BridgeConfig::loopback(address.port(), token)) {
+                Err(e) if e.to_string().contains("busy") && Instant::now() < deadline => {
+                    thread::sleep(Duration::from_millis(10));
+                }
+                connected => break connected.map_err(|e| e.to_string())?,
+            }
+        };
+        robot
+            .move_joints(&home.q, 0.05)
+            .map_err(|e| format!("the next client cannot move: {e}"))?;
         Ok((robot.arm.clone(), robot.dof))
     })();
     let _ = child.kill();

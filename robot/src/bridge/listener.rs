@@ -23,6 +23,7 @@ use std::time::Duration;
 use super::server::{
     LINGER, ServeConfig, ServeEnd, close_gracefully, error_line, send, serve_session,
 };
+use super::session::{SessionRobot, SharedRobot};
 use crate::robot::Robot;
 
 /// The port `zm-robot bridge-serve` listens on and `zm-robot run --bridge` connects to by
@@ -170,8 +171,20 @@ impl BridgeListener {
 
     /// Serves `robot` to one client at a time until [`ShutdownHandle::shutdown`], reporting
     /// each connection's end (and each client turned away) to `on_event`, on this thread: a
-    /// client turned away during a session is reported once that session has ended.
-    pub fn serve(self, robot: &mut dyn Robot, mut on_event: impl FnMut(&ListenEvent)) {
+    /// client turned away during a session is reported once that session has ended. Every
+    /// session drives the same robot, so a stop that latches stays for later clients (see
+    /// [`SharedRobot`]).
+    pub fn serve(self, robot: &mut dyn Robot, on_event: impl FnMut(&ListenEvent)) {
+        self.serve_sessions(&mut SharedRobot(robot), on_event);
+    }
+
+    /// [`serve`](Self::serve), each authenticated session driving the robot `robots` hands it
+    /// ([`FreshEachSession`](super::session::FreshEachSession) restores a simulator for each).
+    pub fn serve_sessions(
+        self,
+        robots: &mut dyn SessionRobot,
+        mut on_event: impl FnMut(&ListenEvent),
+    ) {
         let BridgeListener {
             listener,
             config,
@@ -193,7 +206,7 @@ impl BridgeListener {
                         if shutdown.is_requested() {
                             break;
                         }
-                        let end = serve_session(&stream, robot, &config, || {
+                        let end = serve_session(&stream, robots, &config, || {
                             shutdown.current().take();
                             busy.store(false, Ordering::SeqCst);
                         });

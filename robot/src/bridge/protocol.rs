@@ -40,6 +40,12 @@
 //!    sends `stop` when it can and closes the connection, which stops the server in any case.
 //!    By default the client only connects to loopback addresses: a robot on another host is
 //!    reached through an SSH tunnel or by opting in explicitly.
+//! 4. **After a stop.** A stop latches for the rest of the connection: every later motion or
+//!    gripper request gets an `error` naming the stop's reason (`robot is stopped: ..`), and no
+//!    request clears it. A later connection finds what the server's robot is
+//!    ([`super::session`]): a real arm stays stopped until its operator clears it on the arm;
+//!    the simulator `zm-robot bridge-serve` serves starts each authenticated connection on a
+//!    fresh copy of its trial.
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};

@@ -21,6 +21,7 @@ use subtle::ConstantTimeEq;
 use super::protocol::{
     ClientMessage, PROTOCOL_VERSION, ServerMessage, WireGripperCommand, WirePose,
 };
+use super::session::{SessionRobot, SharedRobot};
 use crate::robot::{GripperCommand, Robot, RobotError, RobotState};
 
 /// The longest request line accepted, newline included (requests are small; this bounds what a
@@ -84,28 +85,29 @@ pub fn serve_connection(
         dof,
         idle_timeout,
     };
-    serve_session(&stream, robot, &config, || {})
+    serve_session(&stream, &mut SharedRobot(robot), &config, || {})
 }
 
-/// [`serve_connection`] on a borrowed stream. `release` runs once the robot is stopped and
-/// before the client can see the end (the last reply, or the close), so a listener can take
-/// the next client as soon as this one knows it is done.
+/// [`serve_connection`] on a borrowed stream, driving the robot `robots` hands the session
+/// once the client has authenticated. `release` runs once the robot is stopped and before the
+/// client can see the end (the last reply, or the close), so a listener can take the next
+/// client as soon as this one knows it is done.
 pub(crate) fn serve_session(
     stream: &TcpStream,
-    robot: &mut dyn Robot,
+    robots: &mut dyn SessionRobot,
     config: &ServeConfig,
     release: impl FnOnce(),
 ) -> ServeEnd {
     // A robot that panics (a driver bug) ends the session like a broken connection: the arm
     // is stopped, the client told, and a listener goes on to the next client.
-    let (end, last_reply) = catch_unwind(AssertUnwindSafe(|| serve(stream, robot, config)))
+    let (end, last_reply) = catch_unwind(AssertUnwindSafe(|| serve(stream, robots, config)))
         .unwrap_or_else(|payload| {
             let why = format!("the robot failed: {}", panic_message(payload.as_ref()));
             (ServeEnd::Broken(why.clone()), Some(error_line(why)))
         });
     if !matches!(end, ServeEnd::Refused(_)) {
         let reason = format!("bridge connection ended: {end:?}");
-        let _ = catch_unwind(AssertUnwindSafe(|| robot.stop(&reason)));
+        let _ = catch_unwind(AssertUnwindSafe(|| robots.current().stop(&reason)));
     }
     release();
     if let Some(reply) = last_reply {
@@ -235,13 +237,64 @@ fn token_matches(given: &str, expected: &str) -> bool {
     equal & !expected.is_empty()
 }
 
-/// Serves until the connection ends. Returns why, and the reply that tells the client (sent by
-/// the caller after the robot is stopped, so a client that reads it knows the arm is still).
-fn serve(
-    stream: &TcpStream,
-    robot: &mut dyn Robot,
+/// How a served connection ended: why, and the reply that tells the client (sent by the caller
+/// after the robot is stopped, so a client that reads it knows the arm is still).
+type Ending = (ServeEnd, Option<ServerMessage>);
+
+/// The next request line, parsed; or how the connection ends. Before the handshake every
+/// failure is a refusal: the robot is not the client's to stop. The ending is boxed: it is
+/// large, and most lines are requests.
+fn next_message(
+    reader: &mut BufReader<&TcpStream>,
+    line: &mut Vec<u8>,
     config: &ServeConfig,
-) -> (ServeEnd, Option<ServerMessage>) {
+    handshake_done: bool,
+) -> Result<ClientMessage, Box<Ending>> {
+    let end = |why: String| {
+        let reply = error_line(why.clone());
+        if handshake_done {
+            Box::new((ServeEnd::Violation(why), Some(reply)))
+        } else {
+            Box::new((
+                ServeEnd::Refused(format!("handshake refused: {why}")),
+                Some(reply),
+            ))
+        }
+    };
+    match read_line(reader, line, config.idle_timeout) {
+        LineRead::Line => {}
+        LineRead::Closed if handshake_done => return Err(Box::new((ServeEnd::Disconnected, None))),
+        LineRead::Closed => {
+            return Err(Box::new((
+                ServeEnd::Refused("closed before the hello".into()),
+                None,
+            )));
+        }
+        LineRead::CutOff => return Err(end("request cut off by the end of the stream".into())),
+        LineRead::Oversized => return Err(end("request over 1 MiB".into())),
+        LineRead::TimedOut => {
+            let why = format!(
+                "idle timeout: no complete request within {:?}",
+                config.idle_timeout
+            );
+            if handshake_done {
+                return Err(Box::new((ServeEnd::TimedOut, Some(error_line(why)))));
+            }
+            return Err(end(why));
+        }
+        LineRead::Failed(e) if handshake_done => {
+            return Err(Box::new((ServeEnd::Broken(e.to_string()), None)));
+        }
+        LineRead::Failed(e) => {
+            return Err(Box::new((ServeEnd::Refused(e.to_string()), None)));
+        }
+    }
+    serde_json::from_slice(line).map_err(|e| end(format!("malformed request: {e}")))
+}
+
+/// Serves until the connection ends; returns how it ended. The session's robot is taken from
+/// `robots` only once the client has authenticated.
+fn serve(stream: &TcpStream, robots: &mut dyn SessionRobot, config: &ServeConfig) -> Ending {
     let broken = |e: std::io::Error| (ServeEnd::Broken(e.to_string()), None);
     // A client that stops reading replies must not block the server for ever either.
     if let Err(e) = stream.set_write_timeout(Some(config.idle_timeout)) {
@@ -249,66 +302,36 @@ fn serve(
     }
     let mut reader = BufReader::new(stream);
     let mut line = Vec::new();
-    let mut handshake_done = false;
+    let hello = match next_message(&mut reader, &mut line, config, false) {
+        Ok(message) => message,
+        Err(ending) => return *ending,
+    };
+    let authenticated = match &hello {
+        ClientMessage::Hello { protocol, token } => {
+            token_matches(token, &config.token) & (*protocol == PROTOCOL_VERSION)
+        }
+        _ => false,
+    };
+    if !authenticated {
+        let why = "handshake refused: wrong token or protocol".to_string();
+        return (ServeEnd::Refused(why.clone()), Some(error_line(why)));
+    }
+    // Taken before the welcome, so the client's first request finds the session's robot.
+    let robot = robots.begin_session();
+    let welcome = ServerMessage::Welcome {
+        protocol: PROTOCOL_VERSION,
+        arm: config.arm.clone(),
+        dof: config.dof,
+    };
+    if let Err(e) = send(stream, &welcome) {
+        return broken(e);
+    }
     let mut last_id: Option<u64> = None;
     loop {
-        let read = read_line(&mut reader, &mut line, config.idle_timeout);
-        // Before the handshake every failure is a refusal: the robot is not the client's to stop.
-        let end = |why: String| {
-            let reply = error_line(why.clone());
-            if handshake_done {
-                (ServeEnd::Violation(why), Some(reply))
-            } else {
-                (
-                    ServeEnd::Refused(format!("handshake refused: {why}")),
-                    Some(reply),
-                )
-            }
+        let message = match next_message(&mut reader, &mut line, config, true) {
+            Ok(message) => message,
+            Err(ending) => return *ending,
         };
-        match read {
-            LineRead::Line => {}
-            LineRead::Closed if handshake_done => return (ServeEnd::Disconnected, None),
-            LineRead::Closed => {
-                return (ServeEnd::Refused("closed before the hello".into()), None);
-            }
-            LineRead::CutOff => return end("request cut off by the end of the stream".into()),
-            LineRead::Oversized => return end("request over 1 MiB".into()),
-            LineRead::TimedOut => {
-                let why = format!(
-                    "idle timeout: no complete request within {:?}",
-                    config.idle_timeout
-                );
-                if handshake_done {
-                    return (ServeEnd::TimedOut, Some(error_line(why)));
-                }
-                return end(why);
-            }
-            LineRead::Failed(e) if handshake_done => return broken(e),
-            LineRead::Failed(e) => return (ServeEnd::Refused(e.to_string()), None),
-        }
-        let message: ClientMessage = match serde_json::from_slice(&line) {
-            Ok(m) => m,
-            Err(e) => return end(format!("malformed request: {e}")),
-        };
-        if !handshake_done {
-            if let ClientMessage::Hello { protocol, token } = &message {
-                let token_ok = token_matches(token, &config.token);
-                if token_ok & (*protocol == PROTOCOL_VERSION) {
-                    handshake_done = true;
-                    let welcome = ServerMessage::Welcome {
-                        protocol: PROTOCOL_VERSION,
-                        arm: config.arm.clone(),
-                        dof: config.dof,
-                    };
-                    if let Err(e) = send(stream, &welcome) {
-                        return broken(e);
-                    }
-                    continue;
-                }
-            }
-            let why = "handshake refused: wrong token or protocol".to_string();
-            return (ServeEnd::Refused(why.clone()), Some(error_line(why)));
-        }
         if let Some(id) = message.id() {
             if let Some(last) = last_id
                 && id <= last
@@ -323,10 +346,11 @@ fn serve(
             last_id = Some(id);
         }
         let answer = handle(robot, message);
-        if matches!(answer, ServerMessage::Error { .. }) {
+        if let ServerMessage::Error { message, .. } = &answer {
             // Protocol rule 3: a failed request stops the arm (the connection stays usable),
-            // before the client hears of the failure.
-            let _ = robot.stop("a bridge request failed");
+            // before the client hears of the failure. The reason names the failure, so a
+            // later refusal says what stopped the arm.
+            let _ = robot.stop(&format!("a bridge request failed: {message}"));
         }
         if let Err(e) = send(stream, &answer) {
             return broken(e);

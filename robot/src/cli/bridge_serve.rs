@@ -2,6 +2,12 @@
 //! time, so `zm-robot run --robot bridge` (or any bridge client) can be tried end to end without
 //! an arm.
 //!
+//! Each authenticated client gets a new episode: the simulated trial restored to its start (the
+//! same seed, kitchen and home pose). A stop (the client's `stop`, a refused or failed request)
+//! latches for the rest of that client's connection, every later move refused with the stop's
+//! reason, and is never cleared mid-connection; reconnecting starts the next episode. That is
+//! a simulator's liberty: a real arm stays stopped until its operator clears it on the arm.
+//!
 //! Every connection authenticates, loopback included: without `--token-file` a fresh random
 //! token is written to a file only this user can read. A non-loopback address needs a token
 //! the operator chose (`--token-file`), and the traffic is plaintext.
@@ -15,7 +21,7 @@ use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use rand::TryRngCore;
 use rand::rngs::OsRng;
-use zm_robot::bridge::{BridgeListener, DEFAULT_PORT, ListenEvent, ServeConfig};
+use zm_robot::bridge::{BridgeListener, DEFAULT_PORT, FreshEachSession, ListenEvent, ServeConfig};
 use zm_robot::eval::sim_trial;
 use zm_robot::kinematics::ArmModel;
 use zm_robot::sim::{SimConfig, skill_from_task};
@@ -37,10 +43,20 @@ fn default_listen() -> SocketAddr {
     SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), DEFAULT_PORT)
 }
 
+/// What a client finds, for `--help`.
+const SESSIONS_HELP: &str = "Each authenticated client starts a new episode: the simulated \
+trial restored to its start (same seed, kitchen and home pose). A stop (a `stop` request, a \
+refused or failed request, the connection ending) latches for the rest of that connection: every \
+later move is refused with the stop's reason, and nothing clears it mid-connection. Reconnect \
+to start over. Only a simulator may do that: a real arm stays stopped until its operator \
+clears it.";
+
 #[derive(clap::Args)]
+#[command(after_help = SESSIONS_HELP)]
 pub struct BridgeServeArgs {
     /// The robot to serve; `sim` is the only one for now (a real arm's driver serves itself
     /// with `zm_robot::bridge::BridgeListener` or its own implementation of the protocol).
+    /// Each client gets a fresh sim; a stop latches until that client disconnects.
     #[arg(long, value_enum)]
     robot: ServedRobot,
     /// The simulated skill (slide_opening, slide_closing, hinge_opening, hinge_closing, pouring,
@@ -115,7 +131,7 @@ pub fn run(args: BridgeServeArgs) -> Result<()> {
         image_size: image_size(&size)?,
         ..SimConfig::new(skill_from_task(&skill)?, arm.clone())
     };
-    let (mut sim, used) = sim_trial(&config, seed)?;
+    let (sim, used) = sim_trial(&config, seed)?;
     if used != seed {
         eprintln!("zm-robot: seed {seed} could not place the robot; trial seed {used}");
     }
@@ -151,10 +167,10 @@ pub fn run(args: BridgeServeArgs) -> Result<()> {
         );
     }
     eprintln!(
-        "zm-robot: the simulator stays stopped once a client's connection ends (as an arm's \
-         stop latches); restart the server for a new episode"
+        "zm-robot: each client starts a new episode on a fresh copy of the trial; a stop \
+         latches until that client disconnects"
     );
-    listener.serve(&mut sim, |event| match event {
+    listener.serve_sessions(&mut FreshEachSession::new(sim), |event| match event {
         ListenEvent::Served { peer, end } => eprintln!("zm-robot: {peer}: {end:?}"),
         ListenEvent::Busy { peer } => eprintln!("zm-robot: {peer}: turned away, busy"),
         ListenEvent::AcceptFailed(e) => eprintln!("zm-robot: accept failed: {e}"),

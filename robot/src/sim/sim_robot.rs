@@ -514,8 +514,10 @@ impl Robot for SimRobot {
         })
     }
 
+    /// Latches until the robot is rebuilt. A stop while stopped keeps the first reason: that is
+    /// what stopped the arm, and every later refusal names it.
     fn stop(&mut self, reason: &str) -> Result<(), RobotError> {
-        self.stopped = Some(reason.to_string());
+        self.stopped.get_or_insert_with(|| reason.to_string());
         Ok(())
     }
 
