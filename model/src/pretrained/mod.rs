@@ -142,7 +142,7 @@ impl TrunkWeights {
         let expected: BTreeMap<String, Vec<usize>> = trunk
             .collect(None, None, true)
             .into_iter()
-            .filter(|t| norm == NormKind::FrozenBatchNorm || t.name.ends_with("weight"))
+            // A GroupNorm trunk's own affine is not in the file (module doc).
             .filter(|t| !(norm == NormKind::GroupNorm && is_group_norm_path(&t.name)))
             .map(|t| (t.name.clone(), t.shape.to_vec()))
             .collect();
