@@ -7,5 +7,6 @@ pub mod epic;
 pub mod error;
 pub mod format;
 pub mod hands;
+pub mod lerobot;
 pub mod synth;
 pub mod taxonomy;

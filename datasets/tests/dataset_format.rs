@@ -53,6 +53,7 @@ fn write(dir: &std::path::Path, clips: usize, per_clip: usize) {
             clip_index: 0,
             narration_id: format!("N{c}"),
             video_id: "V".into(),
+            narration: "open drawer".into(),
             goal_image: goal,
             samples: 0,
             scale: 1.0,

@@ -56,6 +56,7 @@ fn write_tiny(dir: &Path, clips: usize, frames: usize) {
             clip_index: 0,
             narration_id: format!("P01_{clip:03}_0"),
             video_id: format!("P01_{clip:03}"),
+            narration: "open drawer".into(),
             goal_image: goal,
             samples: 0,
             scale: 1.5,

@@ -33,33 +33,6 @@ fn fixed_image(shape: [usize; 4], device: &Device) -> Tensor<4> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
-/// The venv's python, or why there is none.
-fn ref_python() -> Result<PathBuf, String> {
-    let venv = match std::env::var_os("ZM_REF_VENV") {
-        Some(v) => PathBuf::from(v),
-        None => {
-            let cache = std::env::var_os("XDG_CACHE_HOME")
-                .map(PathBuf::from)
-                .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-                .ok_or("neither XDG_CACHE_HOME nor HOME is set")?;
-            cache.join("zm-ref-venv")
-        }
-    };
-    let python = venv.join("bin/python");
-    let usable = Command::new(&python)
-        .args(["-c", "import torch, torchvision, safetensors"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if usable {
-        Ok(python)
-    } else {
-        Err(format!(
-            "no PyTorch venv with torchvision at {} (make one with ../shared/ref/setup.sh)",
-            venv.display()
-        ))
-    }
-}
-
 struct Fixture {
     dir: PathBuf,
     image_shape: [usize; 4],
@@ -73,7 +46,7 @@ struct Fixture {
 fn fixture(test: &str) -> Option<&'static Fixture> {
     static FIXTURE: OnceLock<Result<Fixture, String>> = OnceLock::new();
     let made = FIXTURE.get_or_init(|| {
-        let python = ref_python()?;
+        let python = zm_test_support::ref_venv::python("torch, torchvision, safetensors")?;
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("resnet18-fixture");
         let script =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/pretrained/make_resnet18_fixture.py");

@@ -25,7 +25,9 @@ struct Cli {
     /// Policy architecture.
     #[arg(long, value_enum, default_value = "act")]
     arch: ArchArg,
-    /// A curated dataset (made by `zm-data curate`). Default: the embedded synthetic dataset.
+    /// A curated dataset (made by `zm-data curate`), or a LeRobot v3.0 dataset made by
+    /// `zm-data export-lerobot` (imported once into OUT/lerobot-import). Default: the embedded
+    /// synthetic dataset.
     #[arg(long)]
     data: Option<PathBuf>,
     /// Skill: checked against the dataset with --data; chooses the synthetic skill without it

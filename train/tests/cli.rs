@@ -8,6 +8,8 @@ mod common;
 mod fuzz_config;
 #[path = "cli/kills.rs"]
 mod kills;
+#[path = "cli/lerobot_data.rs"]
+mod lerobot_data;
 #[path = "cli/slurm.rs"]
 mod slurm;
 

@@ -17,6 +17,9 @@ use zm_datasets::hands::wrist::{WristConvention, wrist_pose};
 use zm_datasets::synth::{SynthConfig, SynthProgress, SynthSkill, generate};
 use zm_datasets::taxonomy::{Skill, Taxonomy};
 
+#[path = "zm-data/lerobot_cmd.rs"]
+mod lerobot_cmd;
+
 #[derive(Parser)]
 #[command(
     name = "zm-data",
@@ -39,12 +42,16 @@ enum Command {
     Curate(CurateArgs),
     /// Summarize a curated dataset: counts, stats, scale estimates; optionally verify checksums.
     Inspect {
-        /// The dataset directory (made by `zm-data curate`).
+        /// The dataset directory (made by `zm-data curate`, or a LeRobot v3.0 dataset).
         dir: PathBuf,
         /// Recompute every file's SHA-256 against the manifest.
         #[arg(long)]
         verify: bool,
     },
+    /// Write a curated dataset as a LeRobot v3.0 dataset (lerobot 0.4's format).
+    ExportLerobot(lerobot_cmd::ExportArgs),
+    /// Read a LeRobot v3.0 dataset written by `export-lerobot` back into a curated dataset.
+    ImportLerobot(lerobot_cmd::ImportArgs),
     /// Summarize an EPIC-Fields per-video JSON file.
     Cameras {
         /// The EPIC-Fields JSON file.
@@ -158,7 +165,12 @@ fn run(cli: &Cli) -> Result<()> {
     match &cli.command {
         Command::Synth(a) => synth(a, cli.json),
         Command::Curate(a) => run_curate(a, cli.json),
+        Command::Inspect { dir, .. } if zm_datasets::lerobot::is_lerobot_dataset(dir) => {
+            lerobot_cmd::inspect(dir, cli.json)
+        }
         Command::Inspect { dir, verify } => inspect(dir, *verify, cli.json),
+        Command::ExportLerobot(a) => lerobot_cmd::export(a, cli.json),
+        Command::ImportLerobot(a) => lerobot_cmd::import(a, cli.json),
         Command::Cameras { file } => cameras(file, cli.json),
         Command::Wrist { hands, convention } => wrist(hands, *convention, cli.json),
     }

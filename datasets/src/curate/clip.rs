@@ -250,6 +250,7 @@ fn clip_info(narration: &Narration, video: &VideoContext<'_>, options: &CurateOp
         clip_index: 0,
         narration_id: narration.narration_id.clone(),
         video_id: narration.video_id.clone(),
+        narration: narration.narration.clone(),
         goal_image: format!("goals/{}.jpg", narration.narration_id),
         samples: 0,
         scale: video.scale.map(|s| s.scale).unwrap_or(1.0),

@@ -47,6 +47,9 @@ pub struct ClipInfo {
     pub clip_index: u32,
     pub narration_id: String,
     pub video_id: String,
+    /// The narration's free text (`open drawer`); empty in datasets curated before it was kept.
+    #[serde(default)]
+    pub narration: String,
     /// The goal image, relative to the dataset root (the clip's last kept frame).
     pub goal_image: String,
     pub samples: u64,

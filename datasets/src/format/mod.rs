@@ -21,7 +21,8 @@ mod writer;
 use std::path::{Path, PathBuf};
 
 pub use manifest::{
-    ClipInfo, DatasetStats, FORMAT_VERSION, MANIFEST_FILE, Manifest, REPORT_FILE, SAMPLES_FILE,
+    ClipInfo, DatasetStats, FORMAT_VERSION, MANIFEST_FILE, MAX_CHUNK, Manifest, REPORT_FILE,
+    SAMPLES_FILE,
 };
 pub use reader::{DatasetReader, Sample};
 pub use stats::{FeatureStats, StatsAccumulator};
@@ -70,7 +71,7 @@ impl DatasetError {
         }
     }
 
-    fn parquet(path: &Path, e: impl ToString) -> Self {
+    pub(crate) fn parquet(path: &Path, e: impl ToString) -> Self {
         DatasetError::Parquet {
             path: path.to_path_buf(),
             message: e.to_string(),

@@ -17,6 +17,7 @@ use std::path::Path;
 pub mod fuzz;
 #[cfg(feature = "parity")]
 pub mod parity;
+pub mod ref_venv;
 
 /// The environment variable naming the log file.
 pub const LOG_VAR: &str = "ZM_TEST_LOG";

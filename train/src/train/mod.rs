@@ -19,6 +19,7 @@ use crate::policy::Net;
 
 mod checkpoints;
 mod error;
+mod lerobot_import;
 mod options;
 mod plan;
 mod progress;

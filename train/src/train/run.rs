@@ -61,7 +61,12 @@ pub fn run(config: TrainConfig, opts: &RunOptions) -> Result<RunSummary, TrainEr
     let data = data::open(&dir, &config, opts.skill, &frames)?;
     let run_config = RunConfig {
         train: config.clone(),
-        data: dir.clone(),
+        // What the user named (a LeRobot dataset, not its import), so `--resume` compares and
+        // reopens the same thing.
+        data: match &opts.data {
+            Some(given) if !embedded => given.clone(),
+            _ => dir.clone(),
+        },
         embedded_default: embedded,
         skill: opts.skill,
         device: opts.device,
@@ -133,6 +138,13 @@ fn dataset_dir(
     progress: &ProgressBar,
 ) -> Result<(PathBuf, bool), TrainError> {
     if let Some(dir) = &opts.data {
+        if zm_datasets::lerobot::is_lerobot_dataset(dir)
+            && !dir.join(zm_datasets::format::MANIFEST_FILE).is_file()
+        {
+            let imported = super::lerobot_import::ensure(dir, &opts.out, progress)
+                .map_err(data::DataError::from)?;
+            return Ok((imported, false));
+        }
         return Ok((dir.clone(), opts.data_is_embedded));
     }
     let image_size = config

@@ -101,6 +101,7 @@ pub fn write_dataset(dir: &Path, spec: &TinySpec) {
             clip_index: 0,
             narration_id: format!("P01_{clip:03}_0"),
             video_id: format!("P01_{clip:03}"),
+            narration: "open drawer".into(),
             goal_image: goal,
             samples: 0,
             scale: 1.0,
