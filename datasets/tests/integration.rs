@@ -6,6 +6,7 @@ mod expected_qpos;
 mod fuzz_epic;
 mod fuzz_formats;
 mod fuzz_hands;
+mod fuzz_lerobot;
 mod lerobot_format;
 mod synth_curate;
 mod taxonomy_epic_rows;

@@ -128,26 +128,14 @@ impl Manifest {
             );
         }
         for (i, c) in self.clips.iter().enumerate() {
-            let k = &c.intrinsics;
             if c.clip_index as usize != i {
                 return fail(
                     &format!("clips[{i}].clip_index"),
                     format!("is {}", c.clip_index),
                 );
             }
-            if !(c.scale.is_finite() && c.scale > 0.0) {
-                return fail(
-                    &format!("clips[{i}].scale"),
-                    "must be finite and > 0".into(),
-                );
-            }
-            let finite = [k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite());
-            if !finite || k.fx <= 0.0 || k.fy <= 0.0 || k.width == 0 || k.height == 0 {
-                return fail(
-                    &format!("clips[{i}].intrinsics"),
-                    "sizes and focal lengths must be positive, all values finite".into(),
-                );
-            }
+            c.check()
+                .or_else(|(field, message)| fail(&format!("clips[{i}].{field}"), message))?;
         }
         for (name, stats, dim) in [
             ("stats.state", &self.stats.state, 6),
@@ -160,6 +148,25 @@ impl Manifest {
             if stats.std.iter().any(|v| *v < 0.0) {
                 return fail(name, "a negative std".into());
             }
+        }
+        Ok(())
+    }
+}
+
+impl ClipInfo {
+    /// A clip's own invariants: a finite positive scale and a camera with positive sizes and
+    /// focal lengths. On failure, the field (relative to the clip) and why.
+    pub fn check(&self) -> Result<(), (String, String)> {
+        let k = &self.intrinsics;
+        if !(self.scale.is_finite() && self.scale > 0.0) {
+            return Err(("scale".into(), "must be finite and > 0".into()));
+        }
+        let finite = [k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite());
+        if !finite || k.fx <= 0.0 || k.fy <= 0.0 || k.width == 0 || k.height == 0 {
+            return Err((
+                "intrinsics".into(),
+                "sizes and focal lengths must be positive, all values finite".into(),
+            ));
         }
         Ok(())
     }

@@ -33,6 +33,8 @@ impl LerobotDataset {
         let tasks = tables::read_tasks(root)?;
         let data_files = tables::parquet_files(&root.join(super::DATA_DIR))?;
         let episodes_dir = root.join(super::EPISODES_DIR);
+        // A count that disagrees between the table and info.json names both files.
+        let info_path = root.join(super::INFO_FILE);
         let fail = |f: &str, m: String| DatasetError::Field {
             path: episodes_dir.clone(),
             field: f.into(),
@@ -42,8 +44,9 @@ impl LerobotDataset {
             return Err(fail(
                 "episode_index",
                 format!(
-                    "{} episodes, info.json says {}",
+                    "{} episodes, {} says {}",
                     episodes.len(),
+                    info_path.display(),
                     info.total_episodes
                 ),
             ));
@@ -69,7 +72,8 @@ impl LerobotDataset {
             return Err(fail(
                 "length",
                 format!(
-                    "episodes hold {next} frames, info.json says {}",
+                    "episodes hold {next} frames, {} says {}",
+                    info_path.display(),
                     info.total_frames
                 ),
             ));
@@ -241,7 +245,8 @@ fn write_episode(
     }
     clip.goal_image = format!("goals/{id}.jpg");
     let root = writer.root().to_path_buf();
-    put_image(&root, &clip.goal_image, &frames[0].goal, size)?;
+    put_image(&root, &clip.goal_image, &frames[0].goal, size)
+        .map_err(|e| image_error(path, features::GOAL, frames[0].index, e))?;
     let mut rows = Vec::with_capacity(frames.len());
     for f in frames {
         let image = format!(
@@ -258,7 +263,8 @@ fn write_episode(
                 ),
             });
         }
-        put_image(&root, &image, &f.image, size)?;
+        put_image(&root, &image, &f.image, size)
+            .map_err(|e| image_error(path, features::IMAGE, f.index, e))?;
         rows.push(SampleRow {
             clip: 0,
             frame: f.source_frame as u64,
@@ -269,6 +275,19 @@ fn write_episode(
         });
     }
     writer.add_clip(clip, rows)
+}
+
+/// An image that cannot be decoded is the data file's error, at its row; a write error stays
+/// the written file's.
+fn image_error(path: &Path, feature: &str, row: i64, e: DatasetError) -> DatasetError {
+    match e {
+        DatasetError::Image { message, .. } => DatasetError::Field {
+            path: path.to_path_buf(),
+            field: format!("{feature} (row {row})"),
+            message: format!("cannot decode the image: {message}"),
+        },
+        other => other,
+    }
 }
 
 /// Writes an encoded image at `relative`: JPEG bytes of the dataset's size as they are, anything

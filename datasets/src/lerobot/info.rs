@@ -155,6 +155,10 @@ impl Info {
                 ),
             ));
         }
+        for (i, c) in z.clips.iter().enumerate() {
+            c.check()
+                .map_err(|(f, m)| (format!("zeromimic.clips[{i}].{f}"), m))?;
+        }
         for (name, want) in features::expected(z.chunk) {
             let Some(have) = self.features.get(name) else {
                 return Err((format!("features.{name}"), "missing".into()));
