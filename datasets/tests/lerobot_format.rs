@@ -165,7 +165,7 @@ fn lerobot_loads_the_export_and_trains_act_on_it() {
         .find(|l| l.starts_with('{'))
         .unwrap_or("");
     // The figure line CI repeats: length, keys, the ACT step's loss.
-    println!("lerobot_check: {report}");
+    zm_test_support::figure(&format!("lerobot_check: {report}"));
     assert!(
         run.status.success(),
         "LeRobot's check failed:\n{stdout}\n{}",

@@ -33,6 +33,12 @@ pub fn ran_isa(test: &str, isa: &str) {
     append(&format!("isa\t{test}\t{isa}"));
 }
 
+/// Records a figure a test measured (`lerobot_check: {...}`), so CI's closing lines repeat it.
+pub fn figure(line: &str) {
+    println!("{line}");
+    append(&format!("figure\t{line}"));
+}
+
 /// Whether this x86-64 CPU runs the project's AVX-512 kernels (AVX-512 F, BW, DQ and VL), as
 /// the kernels' own dispatch decides.
 pub fn has_avx512() -> bool {
@@ -105,6 +111,13 @@ pub fn summary(log: &str) -> String {
 pub fn fuzz_lines(log: &str) -> Vec<&str> {
     log.lines()
         .filter_map(|line| line.strip_prefix("fuzz\t"))
+        .collect()
+}
+
+/// The figure lines in a log ([`figure`] writes them), in the order they were recorded.
+pub fn figure_lines(log: &str) -> Vec<&str> {
+    log.lines()
+        .filter_map(|line| line.strip_prefix("figure\t"))
         .collect()
 }
 
