@@ -26,6 +26,7 @@ pub use manifest::{
 };
 pub use reader::{DatasetReader, Sample};
 pub use stats::{FeatureStats, StatsAccumulator};
+pub(crate) use writer::staging_dir;
 pub use writer::{DatasetSpec, DatasetWriter, ROW_GROUP_ROWS, SampleRow};
 
 /// The size frames are stored at: EPIC-KITCHENS' own frame size.

@@ -75,19 +75,7 @@ impl DatasetWriter {
                 path: final_dir.to_path_buf(),
             });
         }
-        let parent = final_dir
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
-        let name = final_dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        if staging.exists() {
-            std::fs::remove_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
-        }
+        let staging = staging_dir(final_dir)?;
         for sub in ["frames", "goals"] {
             let d = staging.join(sub);
             std::fs::create_dir_all(&d).map_err(|e| DatasetError::io(&d, e))?;
@@ -239,6 +227,26 @@ impl DatasetWriter {
         replace_dir(&self.staging, &self.final_dir, self.overwrite)?;
         Ok(manifest)
     }
+}
+
+/// A fresh, empty sibling of `final_dir` to build in (`.NAME.partial-PID`), so `final_dir` only
+/// ever holds a complete dataset.
+pub(crate) fn staging_dir(final_dir: &Path) -> Result<PathBuf, DatasetError> {
+    let parent = final_dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
+    let name = final_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
+    }
+    std::fs::create_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
+    Ok(staging)
 }
 
 /// Moves `staging` to `target` ([`zm_core::atomic::replace_dir`]: an existing target, only with

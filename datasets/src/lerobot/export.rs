@@ -68,7 +68,7 @@ pub fn export(
         });
     }
     let reader = DatasetReader::open(dataset)?;
-    let staging = super::staging_dir(out)?;
+    let staging = crate::format::staging_dir(out)?;
     match write_all(&reader, &staging, progress) {
         Ok((episodes, frames, tasks, fps)) => {
             let files = super::file_sizes(&staging)?;

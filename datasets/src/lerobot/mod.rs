@@ -28,7 +28,7 @@ mod stats;
 mod tables;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 pub use export::{ExportSummary, VideoMode, export};
 pub use features::{ACTION, ACTION_IS_PAD, GOAL, IMAGE, SOURCE_FRAME, STATE};
@@ -46,25 +46,6 @@ pub const DATA_DIR: &str = "data";
 /// Whether `dir` holds a LeRobot dataset (of any version): it has `meta/info.json`.
 pub fn is_lerobot_dataset(dir: &Path) -> bool {
     dir.join(INFO_FILE).is_file()
-}
-
-/// A fresh sibling of `out` to build in, so `out` only ever holds a complete dataset.
-fn staging_dir(out: &Path) -> Result<PathBuf, DatasetError> {
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
-    }
-    std::fs::create_dir_all(&staging).map_err(|e| DatasetError::io(&staging, e))?;
-    Ok(staging)
 }
 
 /// Every file under `root` with its size, by path relative to `root`.
