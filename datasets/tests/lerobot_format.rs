@@ -231,6 +231,22 @@ fn missing_block_features_and_clock_are_refused_by_field() {
             Box::new(|v| v["features"]["observation.images.goal"]["dtype"] = "video".into()),
         ),
         ("timestamp", Box::new(|v| v["fps"] = 7.into())),
+        // Every image must have the declared size (it is not resized).
+        (
+            "the feature says 24×16",
+            Box::new(|v| {
+                for key in ["observation.images.current", "observation.images.goal"] {
+                    v["features"][key]["shape"] = serde_json::json!([16, 24, 3]);
+                }
+            }),
+        ),
+        (
+            "features.observation.images.current",
+            Box::new(|v| {
+                v["features"]["observation.images.current"]["shape"] =
+                    serde_json::json!([1 << 20, 1 << 20, 3]);
+            }),
+        ),
     ];
     for (field, edit) in cases {
         let copy = tmp.path().join(format!("case-{}", field.replace('.', "-")));

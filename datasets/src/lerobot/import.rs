@@ -290,8 +290,8 @@ fn image_error(path: &Path, feature: &str, row: i64, e: DatasetError) -> Dataset
     }
 }
 
-/// Writes an encoded image at `relative`: JPEG bytes of the dataset's size as they are, anything
-/// else decoded and saved as JPEG at that size.
+/// Writes an encoded image of the dataset's size at `relative`: JPEG bytes as they are, anything
+/// else decoded and saved as JPEG.
 fn put_image(
     root: &Path,
     relative: &str,
@@ -308,7 +308,15 @@ fn put_image(
         .map_err(|e| bad(&e))?;
     let is_jpeg = reader.format() == Some(image::ImageFormat::Jpeg);
     let dims = reader.into_dimensions().map_err(|e| bad(&e))?;
-    if is_jpeg && dims == size {
+    // Checked before decoding, so a damaged header cannot make the decoder allocate more than
+    // an image of the declared size.
+    if dims != size {
+        return Err(bad(&format!(
+            "the image is {}×{}, the feature says {}×{}",
+            dims.0, dims.1, size.0, size.1
+        )));
+    }
+    if is_jpeg {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))?;
         }

@@ -20,6 +20,9 @@ pub const DATA_FILE_MB: u64 = 100;
 pub const VIDEO_FILE_MB: u64 = 200;
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 
+/// The largest image side an import accepts (far above EPIC's 456×256).
+pub const MAX_IMAGE_SIDE: usize = 8192;
+
 /// One feature: `{dtype, shape, names}`, as LeRobot writes it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Feature {
@@ -173,8 +176,13 @@ impl Info {
             }
             let shape_ok = match want.shape.as_slice() {
                 // Image sizes are the dataset's own; only the layout is fixed.
+                // Bounded, because the import checks every image against this size.
                 [_, _, 3] if want.dtype == "image" => {
-                    have.shape.len() == 3 && have.shape[2] == 3 && have.shape[0] > 0
+                    let side = 1..=MAX_IMAGE_SIDE;
+                    have.shape.len() == 3
+                        && have.shape[2] == 3
+                        && side.contains(&have.shape[0])
+                        && side.contains(&have.shape[1])
                 }
                 _ => have.shape == want.shape,
             };
