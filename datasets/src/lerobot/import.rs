@@ -227,19 +227,8 @@ fn write_episode(
     frames: Vec<Frame>,
     size: (u32, u32),
 ) -> Result<(), DatasetError> {
+    // Info::read checked that the id can name a directory and is unique.
     let id = &clip.narration_id;
-    if id.is_empty()
-        || id.starts_with('.')
-        || !id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
-    {
-        return Err(DatasetError::Field {
-            path: path.to_path_buf(),
-            field: "zeromimic.clips.narration_id".into(),
-            message: format!("{id:?} cannot name a directory (letters, digits, '_', '-', '.')"),
-        });
-    }
     if clip.narration.is_empty() {
         clip.narration = task;
     }

@@ -158,9 +158,32 @@ impl Info {
                 ),
             ));
         }
+        if z.stride == 0 {
+            return Err(("zeromimic.stride".into(), "must be at least 1".into()));
+        }
+        let mut ids = std::collections::BTreeSet::new();
         for (i, c) in z.clips.iter().enumerate() {
             c.check()
                 .map_err(|(f, m)| (format!("zeromimic.clips[{i}].{f}"), m))?;
+            // The import names the clip's frame folder and goal image by it.
+            let id = &c.narration_id;
+            let safe = !id.is_empty()
+                && !id.starts_with('.')
+                && id
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || "_-.".contains(ch));
+            if !safe {
+                return Err((
+                    format!("zeromimic.clips[{i}].narration_id"),
+                    format!("{id:?} cannot name a directory (letters, digits, '_', '-', '.')"),
+                ));
+            }
+            if !ids.insert(id.as_str()) {
+                return Err((
+                    format!("zeromimic.clips[{i}].narration_id"),
+                    format!("{id:?} names two clips"),
+                ));
+            }
         }
         for (name, want) in features::expected(z.chunk) {
             let Some(have) = self.features.get(name) else {
