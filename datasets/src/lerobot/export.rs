@@ -103,7 +103,7 @@ fn write_all(
     let source_fps = source_fps(dataset);
     let fps = (source_fps.round() as u32).max(1);
 
-    let tasks = task_list(&manifest);
+    let (tasks, clip_task) = tasks(&manifest);
     let mut writer = DataFiles::new(staging, manifest.chunk)?;
     let mut episodes = Vec::with_capacity(manifest.clips.len());
     let mut image_stats = (ImageStats::default(), ImageStats::default());
@@ -116,10 +116,7 @@ fn write_all(
         let goal_path = dataset.join(&clip.goal_image);
         let goal =
             Arc::new(std::fs::read(&goal_path).map_err(|err| DatasetError::io(&goal_path, err))?);
-        let task_index = tasks
-            .iter()
-            .position(|t| *t == task_text(&manifest, e))
-            .unwrap_or(0) as i64;
+        let task_index = clip_task[e] as i64;
         let frames: Vec<Frame> = clip_rows
             .par_iter()
             .enumerate()
@@ -173,7 +170,7 @@ fn write_all(
     tables::write_episodes(staging, &episodes)?;
     tables::write_tasks(staging, &tasks)?;
 
-    let stats = stats_json(&manifest, &rows, &episodes, fps, image_stats);
+    let stats = stats_json(&manifest, &rows, &episodes, &clip_task, fps, image_stats);
     write_json(&staging.join(STATS_FILE), &stats)?;
     let info = Info {
         codebase_version: CODEBASE_VERSION.into(),
@@ -259,26 +256,23 @@ fn decode(path: &Path, bytes: &[u8]) -> Result<image::RgbImage, DatasetError> {
         })
 }
 
-/// The narration of clip `e`, or the skill's name for datasets curated before narrations were kept.
-fn task_text(manifest: &Manifest, e: usize) -> String {
-    let n = manifest.clips[e].narration.trim();
-    if n.is_empty() {
-        manifest.skill.to_string()
-    } else {
-        n.to_string()
-    }
-}
-
-/// The distinct tasks in order of first appearance.
-fn task_list(manifest: &Manifest) -> Vec<String> {
+/// The distinct tasks in order of first appearance, and each clip's index among them. A clip's
+/// task is its narration, or the skill's name for datasets curated before narrations were kept.
+fn tasks(manifest: &Manifest) -> (Vec<String>, Vec<usize>) {
     let mut tasks: Vec<String> = Vec::new();
-    for e in 0..manifest.clips.len() {
-        let t = task_text(manifest, e);
-        if !tasks.contains(&t) {
-            tasks.push(t);
-        }
+    let mut clip_task = Vec::with_capacity(manifest.clips.len());
+    for clip in &manifest.clips {
+        let text = match clip.narration.trim() {
+            "" => manifest.skill.to_string(),
+            n => n.to_string(),
+        };
+        let index = tasks.iter().position(|t| *t == text).unwrap_or_else(|| {
+            tasks.push(text);
+            tasks.len() - 1
+        });
+        clip_task.push(index);
     }
-    tasks
+    (tasks, clip_task)
 }
 
 /// The source videos' median frame rate from the curation report (EPIC's 50 when it has none).
@@ -302,6 +296,7 @@ fn stats_json(
     manifest: &Manifest,
     rows: &[SampleRow],
     episodes: &[EpisodeRow],
+    clip_task: &[usize],
     fps: u32,
     images: (ImageStats, ImageStats),
 ) -> serde_json::Value {
@@ -332,10 +327,9 @@ fn stats_json(
             .map(|&p| f64::from(u8::from(p)))
             .collect()
     });
-    let tasks = task_list(manifest);
     let mut per_frame: [Vec<f64>; 5] = Default::default();
-    for ep in episodes {
-        let task = tasks.iter().position(|t| *t == ep.task).unwrap_or(0) as f64;
+    for (ep, &task) in episodes.iter().zip(clip_task) {
+        let task = task as f64;
         for i in 0..ep.length {
             per_frame[0].push(i as f64 / f64::from(fps));
             per_frame[1].push(i as f64);
