@@ -9,7 +9,8 @@
 //!   channel planes, read in place from the channels-first gradient, and whose right-hand side
 //!   is a block of patches copied whole from the zero-padded input, `k` runs per patch.
 //!
-//! Every function returns `None` without AVX-512; callers keep their own convolution then.
+//! Every function returns `None` under `ZM_ISA=scalar` (no packed kernel); callers keep their
+//! own convolution then.
 //! Weights are in PyTorch's `[c_out, c_in, k, k]` order throughout.
 
 use rayon::prelude::*;
@@ -35,7 +36,7 @@ pub fn input_grad<D: Deref<Target = [f32]>>(
     (h, w): (usize, usize),
 ) -> Option<Nhwc> {
     let dy = &dy.view();
-    if !sgemm::avx512_available() {
+    if !sgemm::packed_available() {
         return None;
     }
     let Geometry { k, stride, pad } = geometry;
@@ -168,7 +169,7 @@ pub fn weight_grad<D: Deref<Target = [f32]>>(
     c_out: usize,
     geometry: Geometry,
 ) -> Option<Vec<f32>> {
-    if !sgemm::avx512_available() {
+    if !sgemm::packed_available() {
         return None;
     }
     let x = &x.view();
@@ -220,7 +221,7 @@ pub fn weight_grad<D: Deref<Target = [f32]>>(
                             .copy_from_slice(&source.data[at..at + k * c]);
                     }
                 })
-                .expect("AVX-512 was checked");
+                .expect("the packed kernels were checked");
                 let offsets: Vec<usize> = (0..c_out)
                     .map(|co| (first_image * c_out + co) * pixels + first)
                     .collect();
@@ -387,14 +388,29 @@ mod tests {
     /// uses plus odd sizes.
     #[test]
     fn gradients_match_the_direct_convolution_adjoint() {
-        if !sgemm::avx512_available() {
-            zm_test_support::skip(
-                "conv gradients match the direct adjoint",
-                "no AVX-512 on this CPU",
+        sgemm::on_each_isa(gradients_match_on);
+    }
+
+    fn gradients_match_on(isa: sgemm::Isa) {
+        if isa == sgemm::Isa::Scalar {
+            // The reference path: the callers keep burn's gradients.
+            assert!(
+                input_grad(
+                    &[0.0; 1],
+                    1,
+                    Geometry {
+                        k: 1,
+                        stride: 1,
+                        pad: 0
+                    },
+                    &Nhwc::zeros(1, 1, 1, 1),
+                    (1, 1)
+                )
+                .is_none()
             );
             return;
         }
-        zm_test_support::ran_isa("conv gradients match the direct adjoint", "avx512");
+        zm_test_support::ran_isa("conv gradients match the direct adjoint", isa.name());
         let cases = [
             (3, 1, 1, 5, 7, 9, 6),
             (3, 2, 1, 4, 9, 7, 10),

@@ -1,10 +1,10 @@
 //! Channels-last convolutions on [`zm_sgemm`] with the epilogue (bias, residual, ReLU) fused
 //! into the product, so each output is written once.
 //!
-//! With AVX-512 the product is [`zm_sgemm`] on weights packed once per [`Conv`]: 3×3 stride-1
+//! With a packed ISA (AVX-512, AVX2, NEON) the product is [`zm_sgemm`] on weights packed once per [`Conv`]: 3×3 stride-1
 //! convolutions go through [`crate::winograd`], and the others read their patches in place from
 //! the zero-padded input, one run of `k·c_in` values per kernel row, with no im2col (the
-//! 3-channel stem's 7 runs of 21 included). Without AVX-512 the `gemm` crate multiplies im2col
+//! 3-channel stem's 7 runs of 21 included). Under `ZM_ISA=scalar` the `gemm` crate multiplies im2col
 //! patches, into an output that starts as bias (+ residual).
 
 use gemm::{Parallelism, gemm};
@@ -34,11 +34,11 @@ pub struct Conv {
 /// The weights in the one form the forward uses (one copy kept, not three).
 #[derive(Debug, Clone)]
 enum Weights {
-    /// `[k·k·c_in, c_out]`, row `(ky·k + kx)·c_in + ci`, for the `gemm` crate (no AVX-512).
+    /// `[k·k·c_in, c_out]`, row `(ky·k + kx)·c_in + ci`, for the `gemm` crate (`ZM_ISA=scalar`).
     Plain(Vec<f32>),
     /// The same, packed for [`sgemm::gemm`].
     Packed(PackedRhs),
-    /// 3×3 stride-1 padding-1 convolutions, in the Winograd domain (on AVX-512).
+    /// 3×3 stride-1 padding-1 convolutions, in the Winograd domain (packed ISAs).
     Winograd(WinogradConv),
 }
 
@@ -246,8 +246,8 @@ impl Conv {
         }
     }
 
-    /// `out = relu?(patches · weight + bias + residual?)` on the `gemm` crate (CPUs without
-    /// AVX-512): the output starts as bias (+ residual) and the gemm accumulates into it.
+    /// `out = relu?(patches · weight + bias + residual?)` on the `gemm` crate
+    /// (`ZM_ISA=scalar`): the output starts as bias (+ residual) and the gemm accumulates into it.
     fn with_gemm_crate(
         &self,
         weight: &[f32],

@@ -9,8 +9,8 @@
 //! - [`Nhwc`] (owned) and [`NhwcView`] (borrowed), [`max_pool_3x3_s2`] and its gradient, and the
 //!   per-thread buffer pool ([`take`], [`recycle`]).
 //!
-//! Everything that needs [`zm_sgemm`] answers `None` (or falls back to the `gemm` crate) on CPUs
-//! without AVX-512.
+//! Everything that needs [`zm_sgemm`]'s packed kernels (AVX-512, AVX2 + FMA or NEON) answers
+//! `None` (or falls back to the `gemm` crate) under `ZM_ISA=scalar`, the reference.
 
 #![deny(clippy::undocumented_unsafe_blocks, clippy::missing_safety_doc)]
 

@@ -33,7 +33,7 @@ pub struct WinogradConv {
 
 impl WinogradConv {
     /// From a folded `[9·c_in, c_out]` weight (row `(ky·3 + kx)·c_in + ci`) and its bias, or
-    /// `None` without AVX-512.
+    /// `None` under [`sgemm::Isa::Scalar`].
     pub fn new(weight: &[f32], bias: &[f32], c_in: usize, c_out: usize) -> Option<Self> {
         assert_eq!(weight.len(), 9 * c_in * c_out, "not a 3×3 weight");
         // U = G·g·Gᵀ with G = [[1, 0, 0], [½, ½, ½], [½, -½, ½], [0, 0, 1]].
@@ -340,6 +340,10 @@ mod tests {
 
     #[test]
     fn matches_the_direct_convolution_at_odd_sizes_with_residual_and_relu() {
+        sgemm::on_each_isa(matches_the_direct_convolution_on);
+    }
+
+    fn matches_the_direct_convolution_on(isa: sgemm::Isa) {
         let (n, h, w, c_in, c_out) = (2, 5, 7, 16, 70);
         let x = Nhwc {
             data: values(n * h * w * c_in, 1),
@@ -350,9 +354,11 @@ mod tests {
         };
         let (weight, bias) = (values(9 * c_in * c_out, 2), values(c_out, 3));
         let Some(conv) = WinogradConv::new(&weight, &bias, c_in, c_out) else {
-            eprintln!("no AVX-512 here: the direct path is used instead");
+            // The reference path: the callers keep the direct convolution.
+            assert_eq!(isa, sgemm::Isa::Scalar, "nothing packed under {isa}");
             return;
         };
+        zm_test_support::ran_isa("winograd forward", isa.name());
         let residual = Nhwc {
             data: values(n * h * w * c_out, 4),
             n,

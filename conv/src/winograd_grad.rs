@@ -19,9 +19,10 @@ use crate::winograd::{XI, input_transform};
 const BLOCK_BYTES: usize = 4 << 20;
 
 /// `dW` `[c_out, c_in, 3, 3]` of a 3×3, stride-1, padding-1 convolution from its input `x`
-/// `[n, h, w, c_in]` and output gradient `dy` `[n, h, w, c_out]`, or `None` without AVX-512.
+/// `[n, h, w, c_in]` and output gradient `dy` `[n, h, w, c_out]`, or `None` under
+/// [`sgemm::Isa::Scalar`].
 pub fn weight_grad_3x3(x: &NhwcView<'_>, dy: &NhwcView<'_>) -> Option<Vec<f32>> {
-    if !sgemm::avx512_available() {
+    if !sgemm::packed_available() {
         return None;
     }
     assert_eq!(
@@ -149,7 +150,7 @@ fn accumulate(
         let rhs = PackedRhs::from_rows_in(packed, count, c_in, |t, row| {
             row.copy_from_slice(&v_xi[t * c_in..][..c_in]);
         })
-        .expect("AVX-512 was checked");
+        .expect("the packed kernels were checked");
         let lhs = Lhs {
             data: &dm[xi * c_out * count..][..c_out * count],
             row_offsets: &offsets,
@@ -216,6 +217,10 @@ mod tests {
 
     #[test]
     fn matches_the_direct_weight_gradient() {
+        sgemm::on_each_isa(matches_the_direct_weight_gradient_on);
+    }
+
+    fn matches_the_direct_weight_gradient_on(isa: sgemm::Isa) {
         // Odd sizes (ragged tiles), channel counts off the kernel widths, several blocks.
         for &(n, h, w, c_in, c_out) in &[(2, 7, 9, 5, 6), (1, 10, 6, 70, 3), (3, 16, 20, 64, 66)] {
             let x = Nhwc {
@@ -233,18 +238,19 @@ mod tests {
                 c: c_out,
             };
             let Some(got) = weight_grad_3x3(&x.view(), &dy.view()) else {
-                zm_test_support::skip("winograd weight gradient", "no AVX-512 on this CPU");
+                // The reference path: the callers keep burn's weight gradient.
+                assert_eq!(isa, sgemm::Isa::Scalar, "nothing computed under {isa}");
                 return;
             };
-            zm_test_support::ran_isa("winograd weight gradient", "avx512");
+            zm_test_support::ran_isa("winograd weight gradient", isa.name());
             let geometry = Geometry {
                 k: 3,
                 stride: 1,
                 pad: 1,
             };
             let dy_nchw = dy.to_nchw();
-            let want = crate::backward::weight_grad(&x, &dy_nchw, c_out, geometry)
-                .expect("AVX-512 was found above");
+            let want =
+                crate::backward::weight_grad(&x, &dy_nchw, c_out, geometry).expect("packed above");
             let worst = got
                 .iter()
                 .zip(&want)

@@ -140,6 +140,9 @@ pub struct Backend {
     pub profile: String,
     /// CPU model.
     pub cpu: String,
+    /// The ISA the owned kernels ran on (`avx512`, `avx2`, `neon`, `scalar`; `ZM_ISA` forces
+    /// one).
+    pub isa: String,
 }
 
 /// Benchmark `network` (with `[H, W]` images) for `runs` timed calls after `warmup`.
@@ -278,7 +281,7 @@ fn deploy_path(network: &Network) -> String {
     };
     let mut parts = Vec::new();
     if act.is_fast() {
-        parts.push(if zm_sgemm::avx512_available() {
+        parts.push(if zm_sgemm::packed_available() {
             "folded channels-last trunk (3×3 stride-1 by Winograd F(2×2, 3×3))"
         } else {
             "folded channels-last trunk"
@@ -287,9 +290,13 @@ fn deploy_path(network: &Network) -> String {
     if act.has_fast_transformer() {
         parts.push("packed transformer");
     }
-    match (parts.is_empty(), zm_sgemm::avx512_available()) {
+    match (parts.is_empty(), zm_sgemm::packed_available()) {
         (true, _) => "burn modules".into(),
-        (false, true) => format!("{} on zm-sgemm (AVX-512)", parts.join(" + ")),
+        (false, true) => format!(
+            "{} on zm-sgemm ({})",
+            parts.join(" + "),
+            zm_sgemm::active_isa()
+        ),
         (false, false) => format!("{} on the gemm crate", parts.join(" + ")),
     }
 }
@@ -320,6 +327,7 @@ fn backend(device: &Device) -> Backend {
         }
         .into(),
         cpu,
+        isa: zm_sgemm::active_isa().name().into(),
     }
 }
 

@@ -3,8 +3,8 @@
 //! `autodiff` feature, the same gradients. Ops that draw a dropout mask are checked through
 //! their kernel with a fixed seed against the reference with the same mask; the others through
 //! their dispatch point (`ops::*::forward`). A test that cannot run on this CPU records a skip
-//! (`zm_test_support::skip`), which the run's closing summary lists; one that runs records the
-//! AVX-512 path as run.
+//! (`zm_test_support::skip`), which the run's closing summary lists; one that runs, runs once per
+//! ISA this CPU has and records each.
 
 mod attention;
 mod basic_block;
@@ -17,15 +17,18 @@ mod residual_norm;
 use burn::tensor::Device;
 use zm_model::ops;
 
-/// `true`, after printing why, when the AVX-512 kernels do not run on `device` (then the op
-/// is its reference, and there is nothing to compare).
-pub fn skipped_without_avx512(test: &str, device: &Device) -> bool {
-    if ops::avx512_on_flex(device) {
-        zm_test_support::ran_isa(test, "avx512");
-        return false;
+/// Runs `check` once under each ISA this CPU has ([`zm_sgemm::on_each_isa`], `scalar` being
+/// the reference path, so there it checks the dispatch alone), recording each as run; on a
+/// device where no kernel runs, records a skip instead.
+pub fn on_each_isa(test: &str, device: &Device, mut check: impl FnMut()) {
+    if !ops::on_flex(device) {
+        zm_test_support::skip(test, "the kernels run only on flex");
+        return;
     }
-    zm_test_support::skip(test, "no AVX-512 kernels on this CPU and device");
-    true
+    zm_sgemm::on_each_isa(|isa| {
+        check();
+        zm_test_support::ran_isa(test, isa.name());
+    });
 }
 
 /// Fixed values (not the device's generator, which other tests draw from concurrently):

@@ -3,8 +3,10 @@
 
 use rayon::prelude::*;
 
-use crate::tile::{Start, TileEnd, tile_6x64};
-use crate::{Epilogue, KC, Lhs, MC, MR, NC_PANELS, NR, Out, PARALLEL_MIN_MACS, PackedRhs};
+use crate::tile::{Start, TileEnd, tile_for};
+use crate::{
+    Epilogue, KC, Lhs, MC, MR, NC_PANELS, NR, Out, PARALLEL_MIN_MACS, PackedRhs, active_isa,
+};
 
 /// `c[i, j] = epilogue(Σ_runs Σ_p lhs(i, run, p) · B[run.rhs_row + p, j])` for the
 /// `lhs.row_offsets.len()` rows of `c` (row stride `ldc ≥ n`), on rayon's threads when the
@@ -136,6 +138,7 @@ unsafe fn serial(lhs: &Lhs<'_>, rhs: &PackedRhs, target: Target) {
         return;
     }
     let last_run = lhs.runs.len() - 1;
+    let tile_6x64 = tile_for(active_isa());
     let mut edge = [0.0f32; MR * NR];
     for block in (0..m).step_by(MC) {
         let block_rows = MC.min(m - block);

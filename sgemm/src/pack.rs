@@ -1,7 +1,7 @@
-//! The right-hand side packed once into aligned [`NR`]-column panels ([`PackedRhs`]), and the
-//! CPU check that decides whether it is made at all.
+//! The right-hand side packed once into aligned [`NR`]-column panels ([`PackedRhs`]), made
+//! whenever the active ISA has a packed kernel.
 
-use crate::{LANES_PER_LINE, NR};
+use crate::{LANES_PER_LINE, NR, packed_available};
 
 /// `B` (`k × n`, row-major) as panels of [`NR`] columns, each `k × NR`, zero-padded.
 #[derive(Debug)]
@@ -15,16 +15,17 @@ pub struct PackedRhs {
 }
 
 impl PackedRhs {
-    /// Pack `b`, or `None` when this CPU has no AVX-512 (use the `gemm` crate instead).
+    /// Pack `b`, or `None` when the active ISA is [`crate::Isa::Scalar`] (use the
+    /// reference path instead).
     pub fn new(b: &[f32], k: usize, n: usize) -> Option<Self> {
         assert_eq!(b.len(), k * n, "rhs is not k × n");
         Self::from_rows(k, n, |p, row| row.copy_from_slice(&b[p * n..(p + 1) * n]))
     }
 
     /// Pack the `k × n` matrix whose element `(p, j)` is `value(p, j)` (a transposed or
-    /// strided view, say), or `None` without AVX-512.
+    /// strided view, say), or `None` under [`crate::Isa::Scalar`].
     pub fn from_fn(k: usize, n: usize, value: impl Fn(usize, usize) -> f32) -> Option<Self> {
-        if !avx512_available() {
+        if !packed_available() {
             return None;
         }
         let panels = n.div_ceil(NR);
@@ -43,7 +44,7 @@ impl PackedRhs {
     }
 
     /// Pack the `k × n` matrix whose row `p` `fill(p, row)` writes (every value of `row`), or
-    /// `None` without AVX-512. For rows gathered from several places (convolution patches):
+    /// `None` under [`crate::Isa::Scalar`]. For rows gathered from several places (convolution patches):
     /// each row is assembled once, then copied into its panels in [`NR`]-wide slices.
     pub fn from_rows(k: usize, n: usize, fill: impl Fn(usize, &mut [f32])) -> Option<Self> {
         Self::from_rows_in(Vec::new(), k, n, fill)
@@ -58,7 +59,7 @@ impl PackedRhs {
         n: usize,
         fill: impl Fn(usize, &mut [f32]),
     ) -> Option<Self> {
-        if !avx512_available() {
+        if !packed_available() {
             return None;
         }
         let panels = n.div_ceil(NR);
@@ -118,17 +119,5 @@ impl Clone for PackedRhs {
             k: self.k,
             n: self.n,
         }
-    }
-}
-
-/// Whether this CPU runs the packed product (AVX-512F); without it [`PackedRhs`] is never made.
-pub fn avx512_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }

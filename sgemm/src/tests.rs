@@ -1,7 +1,20 @@
-//! The product checked against a naive triple loop: ragged shapes, reused buffers, the
-//! epilogue, in-place runs and the bounds checks.
+//! The product checked against a naive triple loop on every ISA this CPU has: ragged shapes,
+//! reused buffers, the epilogue, in-place runs and the bounds checks; and every ISA's tile
+//! against the portable one.
 
 use super::*;
+use crate::tile::{Start, TileEnd, tile_6x64_portable, tile_for};
+
+/// `b` packed under `isa`: `None` exactly under [`Isa::Scalar`], whose callers keep their
+/// reference paths.
+fn packed(isa: Isa, b: &[f32], k: usize, n: usize) -> Option<PackedRhs> {
+    let rhs = PackedRhs::new(b, k, n);
+    assert_eq!(rhs.is_none(), isa == Isa::Scalar, "{isa}");
+    if rhs.is_some() {
+        zm_test_support::ran_isa("zm-sgemm products", isa.name());
+    }
+    rhs
+}
 
 fn naive(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
     let mut c = vec![0.0; m * n];
@@ -35,6 +48,10 @@ const ONE_RUN: [Run; 1] = [Run {
 
 #[test]
 fn dense_products_match_the_naive_sum_at_ragged_shapes() {
+    on_each_isa(dense_products_on);
+}
+
+fn dense_products_on(isa: Isa) {
     // Ragged in every dimension: partial tiles, partial panels, several KC, MC and panel
     // group blocks, and shapes large enough to split across threads.
     for &(m, k, n) in &[
@@ -46,8 +63,7 @@ fn dense_products_match_the_naive_sum_at_ragged_shapes() {
         (50, 40, 600),
     ] {
         let (a, b) = (values(m * k, 1), values(k * n, 2));
-        let Some(rhs) = PackedRhs::new(&b, k, n) else {
-            eprintln!("no AVX-512 here: the gemm crate path is used instead");
+        let Some(rhs) = packed(isa, &b, k, n) else {
             return;
         };
         let mut want = naive(&a, &b, m, k, n);
@@ -67,17 +83,21 @@ fn dense_products_match_the_naive_sum_at_ragged_shapes() {
 
 #[test]
 fn packing_into_a_used_larger_buffer_gives_the_same_product() {
+    on_each_isa(repacking_on);
+}
+
+fn repacking_on(isa: Isa) {
     // A larger earlier pack leaves its values (and a longer length) behind; the new pack
     // must be laid out afresh over them, ragged last panel included.
     let (m, k, n) = (9, 20, 70);
     let (a, b) = (values(m * k, 3), values(k * n, 4));
-    let Some(big) = PackedRhs::new(&values(40 * 128, 9), 40, 128) else {
+    let Some(big) = packed(isa, &values(40 * 128, 9), 40, 128) else {
         return;
     };
     let rhs = PackedRhs::from_rows_in(big.into_buffer(), k, n, |p, row| {
         row.copy_from_slice(&b[p * n..(p + 1) * n])
     })
-    .expect("AVX-512 was found above");
+    .expect("packed above");
     let mut got = vec![0.0; m * n];
     let offsets = Lhs::dense_offsets(m, k);
     let lhs = Lhs {
@@ -92,10 +112,14 @@ fn packing_into_a_used_larger_buffer_gives_the_same_product() {
 
 #[test]
 fn the_epilogue_adds_bias_and_residual_then_clamps() {
+    on_each_isa(epilogue_on);
+}
+
+fn epilogue_on(isa: Isa) {
     for &(m, k, n) in &[(5, 7, 70), (300, 200, 128), (13, 1, 64)] {
         let (a, b) = (values(m * k, 5), values(k * n, 6));
         let (bias, residual) = (values(n, 7), values(m * n, 8));
-        let Some(rhs) = PackedRhs::new(&b, k, n) else {
+        let Some(rhs) = packed(isa, &b, k, n) else {
             return;
         };
         let want: Vec<f32> = naive(&a, &b, m, k, n)
@@ -125,11 +149,15 @@ fn the_epilogue_adds_bias_and_residual_then_clamps() {
 
 #[test]
 fn runs_read_rows_in_place_like_a_strided_matrix() {
+    on_each_isa(runs_on);
+}
+
+fn runs_on(isa: Isa) {
     // Two runs of 3 over rows 10 apart: the same as the dense 6-column matrix.
     let (m, n) = (9, 70);
     let data = values(200, 3);
     let b = values(6 * n, 4);
-    let Some(rhs) = PackedRhs::new(&b, 6, n) else {
+    let Some(rhs) = packed(isa, &b, 6, n) else {
         return;
     };
     let offsets: Vec<usize> = (0..m).map(|i| 2 * i).collect();
@@ -164,8 +192,9 @@ fn runs_read_rows_in_place_like_a_strided_matrix() {
 #[test]
 #[should_panic(expected = "run past A")]
 fn a_run_past_the_data_is_refused() {
+    // Packed under the best ISA; the bounds are checked before any tile runs.
     let Some(rhs) = PackedRhs::new(&[1.0; 4], 2, 2) else {
-        panic!("run past A (no AVX-512 here)");
+        panic!("run past A (ZM_ISA=scalar: nothing packed)");
     };
     let data = [0.0; 3];
     let lhs = Lhs {
@@ -175,4 +204,52 @@ fn a_run_past_the_data_is_refused() {
         run_len: 2,
     };
     gemm(&lhs, &rhs, &mut [0.0; 4], 2, Epilogue::default());
+}
+
+/// Every ISA's tile gives the portable tile's sums (to rounding: the portable one does not
+/// fuse its multiply-adds), and the SIMD tiles give each other's bit for bit, for each start
+/// and clamp.
+#[test]
+fn every_tile_matches_the_portable_one() {
+    let kc = 37;
+    let rows: Vec<Vec<f32>> = (0..MR).map(|r| values(kc, 20 + r)).collect();
+    let a: [*const f32; MR] = std::array::from_fn(|r| rows[r].as_ptr());
+    let b = values(kc * NR, 30);
+    let (ldc, bias, residual) = (NR + 5, values(NR, 31), values(MR * (NR + 5), 32));
+    let starts = [
+        Start::Accumulate,
+        Start::Bias {
+            bias: bias.as_ptr(),
+            residual: None,
+        },
+        Start::Bias {
+            bias: bias.as_ptr(),
+            residual: Some(residual.as_ptr()),
+        },
+    ];
+    for start in starts {
+        for relu in [false, true] {
+            let end = TileEnd { start, relu };
+            let run = |tile: tile::Tile| {
+                let mut c = values(MR * ldc, 33);
+                // SAFETY: every row holds `kc`, `b` holds `kc × NR`, `c`, the bias and the
+                // residual hold `MR` rows of `NR` at stride `ldc`; each tile is run only
+                // under an ISA this CPU has.
+                unsafe { tile(kc, a, b.as_ptr(), c.as_mut_ptr(), ldc, end) };
+                c
+            };
+            let want = run(tile_6x64_portable);
+            let mut simd: Option<Vec<f32>> = None;
+            for isa in Isa::available().into_iter().filter(|&i| i != Isa::Scalar) {
+                let got = run(tile_for(isa));
+                assert!(worst(&got, &want) < 1e-5, "{isa} relu={relu}");
+                if let Some(first) = &simd {
+                    assert_eq!(first, &got, "{isa} differs from the first SIMD tile");
+                }
+                simd = Some(got);
+                zm_test_support::ran_isa("zm-sgemm tiles", isa.name());
+            }
+            zm_test_support::ran_isa("zm-sgemm tiles", "scalar");
+        }
+    }
 }

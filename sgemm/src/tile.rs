@@ -1,7 +1,8 @@
-//! The 6×64 AVX-512 register tile and its store: where a tile's sums start ([`Start`]) and
-//! how they are finished ([`TileEnd`]), vectorized for full tiles, scalar for edges.
+//! A 6×64 tile's store: where its sums start ([`Start`]) and how they are finished
+//! ([`TileEnd`]), and the register tile of each ISA ([`tile_for`]): `tile_x86` (AVX-512,
+//! AVX2), `tile_neon`, and the portable one here, the reference the others are tested against.
 
-use crate::{MR, NR};
+use crate::{Isa, MR, NR};
 
 /// Where a tile's sums start from.
 #[derive(Clone, Copy)]
@@ -98,14 +99,35 @@ impl TileEnd {
     }
 }
 
-/// `c[r, 0..64] = end(Σ_p a[r][p] · b[p, 0..64])` for the 6 rows.
+/// One ISA's register tile: `c[r, 0..64] = end(Σ_p a[r][p] · b[p, 0..64])` for the 6 rows.
 ///
 /// # Safety
-/// AVX-512F is available; every `a[r]` holds `kc` values, `b` holds `kc × NR`, `c` holds
+/// The tile's ISA is available; every `a[r]` holds `kc` values, `b` holds `kc × NR`, `c` holds
 /// `MR` rows of `NR` at stride `ldc`, and so do `end`'s bias (one row) and residual.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn tile_6x64(
+pub(crate) type Tile = unsafe fn(usize, [*const f32; MR], *const f32, *mut f32, usize, TileEnd);
+
+/// The tile `isa` runs (the portable one for [`Isa::Scalar`] and for an ISA of another
+/// architecture, which [`Isa::supported`] never reports).
+pub(crate) fn tile_for(isa: Isa) -> Tile {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => crate::tile_x86::tile_6x64_avx512,
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => crate::tile_x86::tile_6x64_avx2,
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => crate::tile_neon::tile_6x64_neon,
+        _ => tile_6x64_portable,
+    }
+}
+
+/// Columns per sub-tile of the narrower ISAs: a panel is four of them.
+pub(crate) const SUB: usize = 16;
+
+/// The portable tile, in plain multiply-adds, one 6×16 sub-tile at a time.
+///
+/// # Safety
+/// As [`Tile`].
+pub(crate) unsafe fn tile_6x64_portable(
     kc: usize,
     a: [*const f32; MR],
     b: *const f32,
@@ -113,66 +135,39 @@ pub(crate) unsafe fn tile_6x64(
     ldc: usize,
     end: TileEnd,
 ) {
-    use std::arch::x86_64::*;
-    let mut acc = [[_mm512_setzero_ps(); 4]; MR];
-    for p in 0..kc {
-        // SAFETY: the caller's contract.
-        unsafe {
-            let row = b.add(p * NR);
-            let b0 = _mm512_loadu_ps(row);
-            let b1 = _mm512_loadu_ps(row.add(16));
-            let b2 = _mm512_loadu_ps(row.add(32));
-            let b3 = _mm512_loadu_ps(row.add(48));
-            for r in 0..MR {
-                let av = _mm512_set1_ps(*a[r].add(p));
-                acc[r][0] = _mm512_fmadd_ps(av, b0, acc[r][0]);
-                acc[r][1] = _mm512_fmadd_ps(av, b1, acc[r][1]);
-                acc[r][2] = _mm512_fmadd_ps(av, b2, acc[r][2]);
-                acc[r][3] = _mm512_fmadd_ps(av, b3, acc[r][3]);
-            }
-        }
-    }
-    let zero = _mm512_setzero_ps();
-    for (r, lanes) in acc.iter().enumerate() {
-        for (v, sum) in lanes.iter().enumerate() {
-            let offset = r * ldc + v * 16;
+    for quarter in 0..NR / SUB {
+        let mut acc = [[0.0f32; SUB]; MR];
+        for p in 0..kc {
             // SAFETY: the caller's contract.
-            unsafe {
-                let from = match end.start {
-                    Start::Accumulate => _mm512_loadu_ps(c.add(offset)),
-                    Start::Bias { bias, residual } => {
-                        let bias = _mm512_loadu_ps(bias.add(v * 16));
-                        match residual {
-                            Some(res) => _mm512_add_ps(bias, _mm512_loadu_ps(res.add(offset))),
-                            None => bias,
-                        }
-                    }
-                };
-                let value = _mm512_add_ps(from, *sum);
-                let value = if end.relu {
-                    _mm512_max_ps(value, zero)
-                } else {
-                    value
-                };
-                _mm512_storeu_ps(c.add(offset), value);
+            let row = unsafe { std::slice::from_raw_parts(b.add(p * NR + quarter * SUB), SUB) };
+            for (r, sums) in acc.iter_mut().enumerate() {
+                // SAFETY: the caller's contract.
+                let av = unsafe { *a[r].add(p) };
+                for (s, &bv) in sums.iter_mut().zip(row) {
+                    *s += av * bv;
+                }
             }
         }
+        let mut sums = [0.0f32; MR * NR];
+        for (r, lanes) in acc.iter().enumerate() {
+            sums[r * NR..][..SUB].copy_from_slice(lanes);
+        }
+        let col = quarter * SUB;
+        // SAFETY: the caller's contract; the sub-tile is the `SUB` columns from `col`.
+        unsafe {
+            end.at(col, col)
+                .shifted_store(&sums, MR, SUB, c.add(col), ldc)
+        };
     }
 }
 
-/// Never called: [`PackedRhs::new`] returns `None` off x86-64.
-///
-/// # Safety
-///
-/// None needed: it only panics; it is `unsafe` to match the x86-64 kernel's signature.
-#[cfg(not(target_arch = "x86_64"))]
-pub(crate) unsafe fn tile_6x64(
-    _: usize,
-    _: [*const f32; MR],
-    _: *const f32,
-    _: *mut f32,
-    _: usize,
-    _: TileEnd,
-) {
-    unreachable!("PackedRhs exists only with AVX-512")
+impl TileEnd {
+    /// [`TileEnd::scalar`] for a tile whose bias and residual pointers already point at it.
+    ///
+    /// # Safety
+    /// As [`TileEnd::scalar`] with `at` = `col` = 0.
+    unsafe fn shifted_store(self, sums: &[f32], rows: usize, cols: usize, c: *mut f32, ldc: usize) {
+        // SAFETY: the caller's contract.
+        unsafe { self.scalar(sums, rows, cols, c, ldc, 0, 0) }
+    }
 }

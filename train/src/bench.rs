@@ -65,6 +65,9 @@ pub struct BenchResult {
     pub peak_rss_mb: Option<f64>,
     pub rayon_threads: usize,
     pub device: String,
+    /// The ISA the owned kernels ran on (`avx512`, `avx2`, `neon`, `scalar`; `ZM_ISA` forces
+    /// one).
+    pub isa: String,
 }
 
 /// The process's peak resident set size (`VmHWM`), in MiB.
@@ -159,6 +162,7 @@ pub fn bench_step(
         peak_rss_mb: peak_rss_mb(),
         rayon_threads: rayon::current_num_threads(),
         device: format!("{base:?}"),
+        isa: zm_sgemm::active_isa().name().into(),
     })
 }
 

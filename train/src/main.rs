@@ -105,6 +105,11 @@ impl From<ArchArg> for Arch {
 fn main() {
     zm_train::allocator::keep_freed_memory();
     let cli = Cli::parse();
+    // A forced ISA the CPU lacks (`ZM_ISA`) is refused here, before any kernel runs.
+    if let Err(e) = zm_sgemm::init_isa() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
     if let Err(e) = dispatch(&cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);

@@ -119,7 +119,10 @@ pub fn run(args: BenchArgs) -> Result<(), InferError> {
             report.load_average[0],
             report.load_average[1],
         );
-        println!("deploy path: {}", report.deploy_path);
+        println!(
+            "deploy path: {}; kernels' ISA: {}",
+            report.deploy_path, report.backend.isa
+        );
     }
     Ok(())
 }

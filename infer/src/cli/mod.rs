@@ -31,6 +31,11 @@ enum Command {
 /// Parse the command line, run the command, report an error on stderr.
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
+    // A forced ISA the CPU lacks (`ZM_ISA`) is refused here, before any kernel runs.
+    if let Err(e) = zm_sgemm::init_isa() {
+        eprintln!("zm-infer: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Predict(args) => predict::run(args),
         Command::Bench(args) => bench::run(args),

@@ -1,6 +1,6 @@
 //! [`ActNetwork`]: the ACT module plus, when its trunk uses frozen batch norm, the folded
 //! channels-last trunk and image projection that replace burn's convolutions at inference,
-//! and, on CPUs with AVX-512, the packed transformer and action head
+//! and, under a packed ISA (AVX-512, AVX2, NEON), the packed transformer and action head
 //! ([`super::transformer`]). Whatever cannot be replaced runs the module's own code.
 
 use std::ops::Deref;
@@ -80,7 +80,7 @@ impl ActNetwork {
         self.fast.is_some()
     }
 
-    /// Whether the packed transformer is in use (post-norm ReLU ACT on an AVX-512 CPU).
+    /// Whether the packed transformer is in use (post-norm ReLU ACT under a packed ISA).
     pub fn has_fast_transformer(&self) -> bool {
         self.transformer.is_some()
     }

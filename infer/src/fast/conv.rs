@@ -1,5 +1,5 @@
 //! Frozen batch norm folded into ResNet-18's convolutions at load time: each becomes one
-//! [`zm_conv::Conv`] (channels-last, fused epilogue, Winograd for 3×3 stride 1 on AVX-512).
+//! [`zm_conv::Conv`] (channels-last, fused epilogue, Winograd for 3×3 stride 1 under a packed ISA).
 //!
 //! Why not burn flex's conv2d: it spent ~40 % of the ResNet trunk outside its gemm (NCHW↔NHWC
 //! copies, weight re-layout and fresh im2col buffers per call, the separate norm passes).

@@ -134,7 +134,7 @@ pub struct TransformerInputs<'a> {
 
 impl FastTransformer {
     /// Pack `act`'s transformer, or `None` when it is not what this path covers (pre-norm,
-    /// GELU, a final encoder norm) or the CPU has no AVX-512.
+    /// GELU, a final encoder norm) or `ZM_ISA=scalar`.
     pub fn new(act: &Act) -> Option<Self> {
         act.encoder.norm.is_none().then_some(())?;
         Some(Self {

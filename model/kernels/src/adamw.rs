@@ -111,22 +111,32 @@ fn owned_contiguous(t: FlexTensor) -> FlexTensor {
     if dense { t } else { t.to_contiguous() }
 }
 
-/// One chunk of the step, vectorized with AVX-512 where the CPU has it. Each lane does the
-/// scalar loop's IEEE operations in the same order (no fused multiply-adds), so the result is
-/// the same bit for bit either way.
+/// One chunk of the step, vectorized for the active ISA (zm-sgemm's `Isa`: 16 lanes on
+/// AVX-512, 8 on AVX2, 4 on NEON and on baseline x86-64's SSE2). Each lane does the scalar
+/// loop's IEEE operations in the same order (no fused multiply-adds), so the result is the
+/// same bit for bit on every ISA.
 fn update(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], s: &StepScalars) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F, the only requirement of `update_avx512`.
-        unsafe { update_avx512(p, m, v, g, s) };
-        return;
+    match zm_sgemm::active_isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the active ISA is one this CPU has (`zm_sgemm::Isa::supported`).
+        zm_sgemm::Isa::Avx512 => unsafe { update_avx512(p, m, v, g, s) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        zm_sgemm::Isa::Avx2 => unsafe { update_avx2(p, m, v, g, s) },
+        // aarch64's baseline is NEON: the plain loop is already vectorized for it.
+        _ => update_lanes(p, m, v, g, s),
     }
-    update_lanes(p, m, v, g, s);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn update_avx512(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], s: &StepScalars) {
+    update_lanes(p, m, v, g, s);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update_avx2(p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32], s: &StepScalars) {
     update_lanes(p, m, v, g, s);
 }
 
@@ -155,6 +165,40 @@ mod tests {
         (0..len)
             .map(|i| ((i * 37 + salt * 11) % 19) as f32 / 9.5 - 1.0)
             .collect()
+    }
+
+    /// Every ISA's step gives the scalar loop's values bit for bit, with and without decay,
+    /// at a length that leaves a ragged tail for every lane width.
+    #[test]
+    fn every_isa_steps_bit_for_bit_like_the_scalar_loop() {
+        for decay in [None, Some(0.99)] {
+            let s = StepScalars {
+                beta_1: 0.9,
+                beta_2: 0.999,
+                epsilon: 1e-8,
+                corrections: [0.19, 0.002],
+                lr: 1e-3,
+                decay,
+            };
+            let (p0, m0, v0, g) = (
+                values(1003, 1),
+                values(1003, 2),
+                values(1003, 3),
+                values(1003, 4),
+            );
+            let v0: Vec<f32> = v0.iter().map(|v| v.abs()).collect();
+            let step = |run: &dyn Fn(&mut [f32], &mut [f32], &mut [f32])| {
+                let (mut p, mut m, mut v) = (p0.clone(), m0.clone(), v0.clone());
+                run(&mut p, &mut m, &mut v);
+                (p, m, v)
+            };
+            let want = step(&|p, m, v| update_lanes(p, m, v, &g, &s));
+            zm_sgemm::on_each_isa(|isa| {
+                let got = step(&|p, m, v| update(p, m, v, &g, &s));
+                assert!(got == want, "{isa} differs from the scalar loop");
+                zm_test_support::ran_isa("fused AdamW step", isa.name());
+            });
+        }
     }
 
     /// Unshared buffers are updated where they lie: no copy of the parameter or the moments.

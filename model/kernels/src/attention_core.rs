@@ -1,4 +1,4 @@
-//! The core of multi-head attention while training on flex with AVX-512, per head
+//! The core of multi-head attention while training on flex with a packed ISA, per head
 //! `dropout(softmax(q·kᵀ/√d_head + key_bias)) · v`, as one op with a hand-written backward.
 //!
 //! Why one op: step by step, each head's `q`, `k` and `v` were first transposed out of the
@@ -39,9 +39,9 @@ pub trait AttentionCoreOps: burn::backend::Backend {
     ) -> FloatTensor<Self>;
 }
 
-/// Whether this CPU runs the op (its products are zm-sgemm's AVX-512 kernel).
+/// Whether this CPU runs the op (its products are zm-sgemm's packed kernel).
 pub fn available() -> bool {
-    crate::device::avx512_available()
+    crate::device::packed_available()
 }
 
 /// The attention core on [`AttentionCoreOps`]; the caller checks [`available`], the device
@@ -71,7 +71,7 @@ pub fn attention_core(
 
 const ACCEPTED: &str = "zm_attention takes f32 [B, L, D] inputs whose D splits into the heads";
 const AVX512: &str =
-    "zm_attention runs only where zm-sgemm has AVX-512 (attention_core::available)";
+    "zm_attention runs only under a packed ISA of zm-sgemm (attention_core::available)";
 
 /// The sizes of one call.
 #[derive(Debug, Clone, Copy)]

@@ -51,7 +51,7 @@ pub trait ResidualBlockOps: burn::backend::Backend {
 pub type Folded = (Tensor<4>, Tensor<1>);
 
 /// The block on [`ResidualBlockOps`]. The caller checks that the project's kernels run on
-/// `x`'s device (flex, [`crate::device::avx512_available`]) and that the geometry is a
+/// `x`'s device (flex, [`crate::device::packed_available`]) and that the geometry is a
 /// basic block's (see [`ResidualBlockOps::zm_basic_block`]); [`accepts`] checks the tensors.
 pub fn basic_block(
     x: Tensor<4>,

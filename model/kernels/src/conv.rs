@@ -1,5 +1,5 @@
 //! ResNet's convolutions on the project's own kernels ([`zm_conv`]) on burn's flex CPU backend
-//! with AVX-512, forward and (with the `autodiff` feature) backward (`zm-model`'s `ops::conv`
+//! under a packed ISA, forward and (with the `autodiff` feature) backward (`zm-model`'s `ops::conv`
 //! runs burn's own `conv2d` everywhere else).
 //!
 //! Why: flex computes a convolution's weight gradient as a convolution whose kernel is the
@@ -51,8 +51,8 @@ impl ChannelsLastConv for Flex {
 }
 
 /// `conv2d(x, weight) + bias` (weight `[c_out, c_in, k, k]`, bias `[c_out]`) with `stride`
-/// and `pad` on both axes, on [`ChannelsLastConv`]. The caller checks the device (flex, with
-/// AVX-512) and the geometry (square kernel, equal strides, symmetric padding below the
+/// and `pad` on both axes, on [`ChannelsLastConv`]. The caller checks the device (flex, a
+/// packed ISA) and the geometry (square kernel, equal strides, symmetric padding below the
 /// kernel size, no dilation or groups); tensors the kernels do not take run on burn's conv2d.
 pub fn conv2d(
     x: Tensor<4>,

@@ -1,5 +1,5 @@
 //! Where the kernels run: burn's flex CPU backend (and autodiff over it, with the `autodiff`
-//! feature), some of them only on a CPU with AVX-512.
+//! feature), some of them only under a packed ISA (zm-sgemm's `Isa`).
 
 use burn::backend::DispatchDevice;
 use burn::tensor::Device;
@@ -17,8 +17,8 @@ pub fn is_flex(device: &Device) -> bool {
     }
 }
 
-/// Whether this CPU runs zm-sgemm's and zm-conv's AVX-512 kernels (the attention core, the
-/// convolutions, the basic block and the stem need them).
-pub fn avx512_available() -> bool {
-    zm_sgemm::avx512_available()
+/// Whether zm-sgemm's and zm-conv's packed kernels run now (the attention core, the
+/// convolutions, the basic block and the stem need them): any ISA but `ZM_ISA=scalar`.
+pub fn packed_available() -> bool {
+    zm_sgemm::packed_available()
 }

@@ -6,7 +6,7 @@
 //! callers (`zm-model`'s `ops`, `zm-train`'s optimizer) decide when an op runs here; every
 //! function below takes plain burn tensors (or slices) and assumes the caller checked the
 //! device ([`device::is_flex`]) and, where a module says so, the CPU
-//! ([`device::avx512_available`]).
+//! ([`device::packed_available`]).
 //!
 //! - [`linear`]: a linear layer (and any product of two matrices) as one strided product per
 //!   direction.

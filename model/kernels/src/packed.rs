@@ -26,7 +26,7 @@ pub struct Dense {
 }
 
 impl Dense {
-    /// `linear` packed, or `None` off f32 or without AVX-512.
+    /// `linear` packed, or `None` off f32 or under `ZM_ISA=scalar`.
     pub fn new(linear: &Linear) -> Option<Self> {
         let [k, n] = linear.weight.val().dims();
         let bias = match &linear.bias {
@@ -156,7 +156,7 @@ impl Attention {
                 let col = h * hd;
                 let q_rows: Vec<usize> = (0..lq).map(|i| (b * lq + i) * d + col).collect();
                 let keys_t = PackedRhs::from_fn(hd, lk, |c, j| k[(b * lk + j) * d + col + c])
-                    .expect("AVX-512 was found when the transformer was built");
+                    .expect("a packed ISA was active when the transformer was built");
                 let mut scores = vec![0.0f32; lq * lk];
                 let lhs = Lhs {
                     data: &q,
@@ -167,7 +167,7 @@ impl Attention {
                 sgemm::gemm_on_this_thread(&lhs, &keys_t, &mut scores, lk, Epilogue::default());
                 softmax_rows(&mut scores, lk, 1.0 / (hd as f32).sqrt());
                 let values = PackedRhs::from_fn(lk, hd, |j, c| v[(b * lk + j) * d + col + c])
-                    .expect("AVX-512 was found when the transformer was built");
+                    .expect("a packed ISA was active when the transformer was built");
                 let mut context = vec![0.0f32; lq * hd];
                 let weights = Lhs {
                     data: &scores,

@@ -35,7 +35,7 @@ pub trait StemOps: burn::backend::Backend {
 }
 
 /// The stem on [`StemOps`]. The caller checks the device
-/// (flex, [`crate::device::avx512_available`]) and the pool (3×3, stride 2, padding 1);
+/// (flex, [`crate::device::packed_available`]) and the pool (3×3, stride 2, padding 1);
 /// [`accepts`] checks the tensors.
 pub fn stem(x: Tensor<4>, (weight, bias): Folded, stride: usize, pad: usize) -> Tensor<4> {
     Tensor::<4>::from_dispatch(<burn::backend::Dispatch as StemOps>::zm_stem(

@@ -3,8 +3,8 @@
 //! back; the mask is `−∞` at padding keys.
 //!
 //! Kernel: [`zm_kernels::attention_core`] (every head in one op, read in place from the
-//! projections) while `dropout` drops on flex (training, [`super::dropout::mask`]) on a CPU
-//! with AVX-512. Else, while training, the reference with [`super::dropout::forward`]; at
+//! projections) while `dropout` drops on flex (training, [`super::dropout::mask`]) under a
+//! packed ISA. Else, while training, the reference with [`super::dropout::forward`]; at
 //! inference (where dropout does nothing) burn's fused attention op.
 
 use crate::math;

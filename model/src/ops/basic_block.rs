@@ -2,7 +2,7 @@
 //! convolution with its norm a [`ConvAffine`] and `skip` the identity or a 1×1 one.
 //!
 //! Kernel: [`zm_kernels::basic_block`] (the whole block as one op, channels-last from block to
-//! block) on flex with AVX-512 ([`super::avx512_on_flex`]) for a basic block's geometry (3×3
+//! block) on flex with a packed ISA ([`super::packed_on_flex`]) for a basic block's geometry (3×3
 //! convolutions with padding 1, the first carrying the stride, a 1×1 skip with it); else the
 //! block layer by layer on [`super::conv::forward_affine`].
 
@@ -58,7 +58,7 @@ use zm_kernels::basic_block::Folded;
 /// The folded convolutions and the stride, when the block runs as one op.
 #[cfg(feature = "kernels")]
 fn kernel_args(x: &Tensor<4>, (conv1, conv2, down): BlockConvs) -> Option<KernelArgs> {
-    if !super::avx512_on_flex(&x.device()) {
+    if !super::packed_on_flex(&x.device()) {
         return None;
     }
     let fold = |c: &ConvAffine, (k, stride, pad): (usize, usize, usize)| {

@@ -2,7 +2,7 @@
 //! `conv2d(x)·scale + shift` (a frozen batch norm after it), [`ConvAffine`].
 //!
 //! Kernel: [`zm_kernels::conv`] (channels-last on zm-conv, Winograd for 3×3 stride 1) on flex
-//! with AVX-512 ([`super::avx512_on_flex`]) for square kernels, equal strides and symmetric
+//! with a packed ISA ([`super::packed_on_flex`]) for square kernels, equal strides and symmetric
 //! padding without dilation or groups, the affine folded into the weight and bias; else burn's
 //! `Conv2d`.
 
@@ -43,7 +43,7 @@ pub fn reference(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// `conv(x)`, on the kernel where it runs (see the module docs).
 pub fn forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     #[cfg(feature = "kernels")]
-    if let Some((stride, pad)) = geometry(conv).filter(|_| super::avx512_on_flex(&x.device())) {
+    if let Some((stride, pad)) = geometry(conv).filter(|_| super::packed_on_flex(&x.device())) {
         let weight = conv.weight.val();
         let bias = match &conv.bias {
             Some(b) => b.val(),
@@ -65,7 +65,7 @@ pub fn affine_reference(conv: &ConvAffine, x: Tensor<4>) -> Tensor<4> {
 /// whole-activation passes (and their backward) fewer per layer.
 pub fn forward_affine(conv: &ConvAffine, x: Tensor<4>) -> Tensor<4> {
     #[cfg(feature = "kernels")]
-    if let Some((stride, pad)) = geometry(conv.conv).filter(|_| super::avx512_on_flex(&x.device()))
+    if let Some((stride, pad)) = geometry(conv.conv).filter(|_| super::packed_on_flex(&x.device()))
     {
         let (weight, bias) = conv.folded();
         return zm_kernels::conv::conv2d(x, weight, bias, stride, pad);

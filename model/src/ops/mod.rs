@@ -46,15 +46,15 @@ pub fn trains_on_flex(device: &Device) -> bool {
     device.is_autodiff() && on_flex(device)
 }
 
-/// Whether the AVX-512 kernels (the attention core and ResNet's convolutions) run on `device`:
-/// flex, on a CPU with AVX-512.
+/// Whether the packed kernels (the attention core and ResNet's convolutions) run on `device`:
+/// flex, under a packed ISA (AVX-512, AVX2 + FMA or NEON; not `ZM_ISA=scalar`).
 #[cfg(feature = "kernels")]
-pub fn avx512_on_flex(device: &Device) -> bool {
-    zm_kernels::device::avx512_available() && on_flex(device)
+pub fn packed_on_flex(device: &Device) -> bool {
+    zm_kernels::device::packed_available() && on_flex(device)
 }
 
 /// Without the `kernels` feature no kernel runs anywhere.
 #[cfg(not(feature = "kernels"))]
-pub fn avx512_on_flex(_device: &Device) -> bool {
+pub fn packed_on_flex(_device: &Device) -> bool {
     false
 }

@@ -1,8 +1,8 @@
 //! ResNet's stem with a frozen batch norm, `max_pool_3×3/2(relu(conv(x)·scale + shift))`.
 //!
 //! Kernel: [`zm_kernels::stem`] (one op: the ReLU as the convolution's epilogue, the pool
-//! channels-last, the output a channels-last view for the first block) on flex with AVX-512
-//! ([`super::avx512_on_flex`]) for ResNet's pool (3×3, stride 2, padding 1) and a convolution
+//! channels-last, the output a channels-last view for the first block) on flex with a packed ISA
+//! ([`super::packed_on_flex`]) for ResNet's pool (3×3, stride 2, padding 1) and a convolution
 //! the kernels cover; else layer by layer on [`super::conv::forward_affine`].
 
 use burn::nn::pool::MaxPool2d;
@@ -20,7 +20,7 @@ pub fn reference(x: Tensor<4>, conv: &ConvAffine, pool: &MaxPool2d) -> Tensor<4>
 pub fn forward(x: Tensor<4>, conv: &ConvAffine, pool: &MaxPool2d) -> Tensor<4> {
     #[cfg(feature = "kernels")]
     if resnet_pool(pool)
-        && super::avx512_on_flex(&x.device())
+        && super::packed_on_flex(&x.device())
         && let Some((stride, pad)) = conv::geometry(conv.conv)
     {
         let folded = conv.folded();

@@ -35,50 +35,52 @@ fn by_layers(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, keep: f64, device: &Devic
 
 #[test]
 fn fused_attention_matches_its_reference() {
-    if !available() {
-        zm_test_support::skip(
-            "fused_attention_matches_its_reference",
-            "the kernel needs AVX-512",
-        );
-        return;
-    }
-    zm_test_support::ran_isa("fused_attention_matches_its_reference", "avx512");
     let device = Device::flex();
-    let (q, k, v) = (
-        tensor([B, LQ, D], 1, &device),
-        tensor([B, LK, D], 2, &device),
-        tensor([B, LK, D], 3, &device),
-    );
-    let qkv = (q.clone(), k.clone(), v.clone());
-    let got = attention_core(qkv, Some(padding(&device)), H, (0.7, SEED));
-    let d = max_diff(got, by_layers(q, k, v, 0.7, &device));
-    assert!(d < 1e-5, "output {d}");
+    on_each_isa("fused_attention_matches_its_reference", &device, || {
+        if !available() {
+            // The kernel's products need a packed ISA; under scalar the layers run instead.
+            assert_eq!(zm_sgemm::active_isa(), zm_sgemm::Isa::Scalar);
+            return;
+        }
+        let (q, k, v) = (
+            tensor([B, LQ, D], 1, &device),
+            tensor([B, LK, D], 2, &device),
+            tensor([B, LK, D], 3, &device),
+        );
+        let qkv = (q.clone(), k.clone(), v.clone());
+        let got = attention_core(qkv, Some(padding(&device)), H, (0.7, SEED));
+        let d = max_diff(got, by_layers(q, k, v, 0.7, &device));
+        assert!(d < 1e-5, "output {d}");
+    });
 }
 
 #[cfg(feature = "autodiff")]
 #[test]
 fn fused_attention_gradients_match_its_reference() {
-    if !available() {
-        zm_test_support::skip(
-            "fused_attention_gradients_match_its_reference",
-            "the kernel needs AVX-512",
-        );
-        return;
-    }
-    zm_test_support::ran_isa("fused_attention_gradients_match_its_reference", "avx512");
     let device = Device::flex().autodiff();
-    let q = tensor::<3>([B, LQ, D], 1, &device).require_grad();
-    let k = tensor::<3>([B, LK, D], 2, &device).require_grad();
-    let v = tensor::<3>([B, LK, D], 3, &device).require_grad();
-    let weights = tensor::<3>([B, LQ, D], 4, &device);
-    let qkv = (q.clone(), k.clone(), v.clone());
-    let fused = attention_core(qkv, Some(padding(&device)), H, (0.7, SEED));
-    let fused = (fused * weights.clone()).sum().backward();
-    let layers = (by_layers(q.clone(), k.clone(), v.clone(), 0.7, &device) * weights)
-        .sum()
-        .backward();
-    for (name, x) in [("q", &q), ("k", &k), ("v", &v)] {
-        let d = max_diff(x.grad(&fused).expect(name), x.grad(&layers).expect(name));
-        assert!(d < 1e-5, "d{name}: {d}");
-    }
+    on_each_isa(
+        "fused_attention_gradients_match_its_reference",
+        &device,
+        || {
+            if !available() {
+                // The kernel's products need a packed ISA; under scalar the layers run instead.
+                assert_eq!(zm_sgemm::active_isa(), zm_sgemm::Isa::Scalar);
+                return;
+            }
+            let q = tensor::<3>([B, LQ, D], 1, &device).require_grad();
+            let k = tensor::<3>([B, LK, D], 2, &device).require_grad();
+            let v = tensor::<3>([B, LK, D], 3, &device).require_grad();
+            let weights = tensor::<3>([B, LQ, D], 4, &device);
+            let qkv = (q.clone(), k.clone(), v.clone());
+            let fused = attention_core(qkv, Some(padding(&device)), H, (0.7, SEED));
+            let fused = (fused * weights.clone()).sum().backward();
+            let layers = (by_layers(q.clone(), k.clone(), v.clone(), 0.7, &device) * weights)
+                .sum()
+                .backward();
+            for (name, x) in [("q", &q), ("k", &k), ("v", &v)] {
+                let d = max_diff(x.grad(&fused).expect(name), x.grad(&layers).expect(name));
+                assert!(d < 1e-5, "d{name}: {d}");
+            }
+        },
+    );
 }

@@ -4,7 +4,7 @@
 //! gradients of the input and of every convolution weight, for an identity skip and a strided
 //! 1×1 skip, chained so that the second block reads the first one's channels-last output.
 
-use super::skipped_without_avx512;
+use super::on_each_isa;
 use burn::module::Param;
 use burn::tensor::{Device, Distribution, Tensor};
 use zm_model::ops;
@@ -57,60 +57,58 @@ fn input(device: &Device) -> Tensor<4> {
 #[test]
 fn the_block_matches_its_reference() {
     let device = Device::flex();
-    if skipped_without_avx512("the_block_matches_its_reference", &device) {
-        return;
-    }
-    let [a, b] = blocks(&device);
-    let x = input(&device);
-    let fused = b.forward(a.forward(x.clone()));
-    let layers = reference(&b, reference(&a, x));
-    assert_eq!(fused.dims(), [2, 6, 5, 6]);
-    let err = worst(fused, layers);
-    assert!(err < 1e-4, "{err}");
+    on_each_isa("the_block_matches_its_reference", &device, || {
+        let [a, b] = blocks(&device);
+        let x = input(&device);
+        let fused = b.forward(a.forward(x.clone()));
+        let layers = reference(&b, reference(&a, x));
+        assert_eq!(fused.dims(), [2, 6, 5, 6]);
+        let err = worst(fused, layers);
+        assert!(err < 1e-4, "{err}");
+    });
 }
 
 #[cfg(feature = "autodiff")]
 #[test]
 fn the_block_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
-    if skipped_without_avx512("the_block_gradients_match_its_reference", &device) {
-        return;
-    }
-    let [a, b] = blocks(&device);
-    let x = input(&device);
-    // A probe that weighs every output differently, so a misplaced gradient shows.
-    let probe = |y: Tensor<4>| {
-        let r = Tensor::<4>::ones(y.dims(), &device).cumsum(3) / 7.0;
-        (y * r).sum()
-    };
-    let grads_of = |fused: bool| {
-        let x = x.clone().detach().require_grad();
-        let y = if fused {
-            b.forward(a.forward(x.clone()))
-        } else {
-            reference(&b, reference(&a, x.clone()))
+    on_each_isa("the_block_gradients_match_its_reference", &device, || {
+        let [a, b] = blocks(&device);
+        let x = input(&device);
+        // A probe that weighs every output differently, so a misplaced gradient shows.
+        let probe = |y: Tensor<4>| {
+            let r = Tensor::<4>::ones(y.dims(), &device).cumsum(3) / 7.0;
+            (y * r).sum()
         };
-        let grads = probe(y).backward();
-        let down = &a
-            .downsample
-            .as_ref()
-            .expect("a strided block has a skip")
-            .conv;
-        let weights = [&a.conv1, &a.conv2, down, &b.conv1, &b.conv2];
-        let dw: Vec<Tensor<4>> = weights
-            .iter()
-            .map(|conv| conv.weight.val().grad(&grads).expect("dW"))
-            .collect();
-        (x.grad(&grads).expect("dx"), dw)
-    };
-    let (dx, dw) = grads_of(true);
-    let (want_dx, want_dw) = grads_of(false);
-    let err = worst(dx, want_dx);
-    assert!(err < 1e-3, "dx: {err}");
-    for (i, (got, want)) in dw.into_iter().zip(want_dw).enumerate() {
-        let err = worst(got, want);
-        assert!(err < 1e-3, "weight {i}: {err}");
-    }
+        let grads_of = |fused: bool| {
+            let x = x.clone().detach().require_grad();
+            let y = if fused {
+                b.forward(a.forward(x.clone()))
+            } else {
+                reference(&b, reference(&a, x.clone()))
+            };
+            let grads = probe(y).backward();
+            let down = &a
+                .downsample
+                .as_ref()
+                .expect("a strided block has a skip")
+                .conv;
+            let weights = [&a.conv1, &a.conv2, down, &b.conv1, &b.conv2];
+            let dw: Vec<Tensor<4>> = weights
+                .iter()
+                .map(|conv| conv.weight.val().grad(&grads).expect("dW"))
+                .collect();
+            (x.grad(&grads).expect("dx"), dw)
+        };
+        let (dx, dw) = grads_of(true);
+        let (want_dx, want_dw) = grads_of(false);
+        let err = worst(dx, want_dx);
+        assert!(err < 1e-3, "dx: {err}");
+        for (i, (got, want)) in dw.into_iter().zip(want_dw).enumerate() {
+            let err = worst(got, want);
+            assert!(err < 1e-3, "weight {i}: {err}");
+        }
+    });
 }
 
 /// A trunk whose stem norm is not the identity.
@@ -142,39 +140,37 @@ fn stem_reference(net: &ResNet18, x: Tensor<4>) -> Tensor<4> {
 #[test]
 fn the_stem_matches_its_reference() {
     let device = Device::flex();
-    if skipped_without_avx512("the_stem_matches_its_reference", &device) {
-        return;
-    }
-    let net = trunk(&device);
-    let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
-    let (fused, layers) = (net.stem(x.clone()), stem_reference(&net, x));
-    assert_eq!(fused.dims(), layers.dims());
-    let err = worst(fused, layers);
-    assert!(err < 1e-4, "{err}");
+    on_each_isa("the_stem_matches_its_reference", &device, || {
+        let net = trunk(&device);
+        let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
+        let (fused, layers) = (net.stem(x.clone()), stem_reference(&net, x));
+        assert_eq!(fused.dims(), layers.dims());
+        let err = worst(fused, layers);
+        assert!(err < 1e-4, "{err}");
+    });
 }
 
 #[cfg(feature = "autodiff")]
 #[test]
 fn the_stem_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
-    if skipped_without_avx512("the_stem_gradients_match_its_reference", &device) {
-        return;
-    }
-    let net = trunk(&device);
-    let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
-    let grads_of = |fused: bool| {
-        let x = x.clone().detach().require_grad();
-        let y = if fused {
-            net.stem(x.clone())
-        } else {
-            stem_reference(&net, x.clone())
+    on_each_isa("the_stem_gradients_match_its_reference", &device, || {
+        let net = trunk(&device);
+        let x = Tensor::<4>::random([2, 3, 29, 38], Distribution::Normal(0.0, 1.0), &device);
+        let grads_of = |fused: bool| {
+            let x = x.clone().detach().require_grad();
+            let y = if fused {
+                net.stem(x.clone())
+            } else {
+                stem_reference(&net, x.clone())
+            };
+            let r = Tensor::<4>::ones(y.dims(), &device).cumsum(2) / 5.0;
+            let grads = (y * r).sum().backward();
+            let dw = net.conv1.weight.val().grad(&grads).expect("dW");
+            (x.grad(&grads).expect("dx"), dw)
         };
-        let r = Tensor::<4>::ones(y.dims(), &device).cumsum(2) / 5.0;
-        let grads = (y * r).sum().backward();
-        let dw = net.conv1.weight.val().grad(&grads).expect("dW");
-        (x.grad(&grads).expect("dx"), dw)
-    };
-    let ((dx, dw), (want_dx, want_dw)) = (grads_of(true), grads_of(false));
-    let (ex, ew) = (worst(dx, want_dx), worst(dw, want_dw));
-    assert!(ex < 1e-3 && ew < 1e-3, "dx {ex}, dW {ew}");
+        let ((dx, dw), (want_dx, want_dw)) = (grads_of(true), grads_of(false));
+        let (ex, ew) = (worst(dx, want_dx), worst(dw, want_dw));
+        assert!(ex < 1e-3 && ew < 1e-3, "dx {ex}, dW {ew}");
+    });
 }

@@ -3,7 +3,7 @@
 //! (with the `autodiff` feature, which `zm-train` turns on) the same input and weight
 //! gradients, at every geometry ResNet-18 uses plus odd sizes and a bias.
 
-use super::skipped_without_avx512;
+use super::on_each_isa;
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
@@ -38,51 +38,49 @@ fn worst(a: Tensor<4>, b: Tensor<4>) -> f32 {
 #[test]
 fn the_conv_forward_matches_its_reference() {
     let device = Device::flex();
-    if skipped_without_avx512("the_conv_forward_matches_its_reference", &device) {
-        return;
-    }
-    for case in CASES {
-        let conv = layer(case, &device);
-        let (c_in, .., h, w, _) = case;
-        let x = Tensor::<4>::random([2, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
-        let err = worst(
-            ops::conv::forward(&conv, x.clone()),
-            ops::conv::reference(&conv, x),
-        );
-        assert!(err < 1e-4, "{case:?}: {err}");
-    }
+    on_each_isa("the_conv_forward_matches_its_reference", &device, || {
+        for case in CASES {
+            let conv = layer(case, &device);
+            let (c_in, .., h, w, _) = case;
+            let x = Tensor::<4>::random([2, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
+            let err = worst(
+                ops::conv::forward(&conv, x.clone()),
+                ops::conv::reference(&conv, x),
+            );
+            assert!(err < 1e-4, "{case:?}: {err}");
+        }
+    });
 }
 
 #[cfg(feature = "autodiff")]
 #[test]
 fn the_conv_gradients_match_its_reference() {
     let device = Device::flex().autodiff();
-    if skipped_without_avx512("the_conv_gradients_match_its_reference", &device) {
-        return;
-    }
-    for case in CASES {
-        let conv = layer(case, &device);
-        let (c_in, .., h, w, _) = case;
-        let x = Tensor::<4>::random([3, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
-        let probe = |y: Tensor<4>| {
-            let r = Tensor::<4>::ones(y.dims(), &device).cumsum(3) / 7.0;
-            (y * r).sum()
-        };
-        let grads_of = |forward: &dyn Fn(&Conv2d, Tensor<4>) -> Tensor<4>| {
-            let x = x.clone().detach().require_grad();
-            let weight = Param::from_tensor(conv.weight.val().detach().require_grad());
-            let local = Conv2d {
-                weight,
-                ..conv.clone()
+    on_each_isa("the_conv_gradients_match_its_reference", &device, || {
+        for case in CASES {
+            let conv = layer(case, &device);
+            let (c_in, .., h, w, _) = case;
+            let x = Tensor::<4>::random([3, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
+            let probe = |y: Tensor<4>| {
+                let r = Tensor::<4>::ones(y.dims(), &device).cumsum(3) / 7.0;
+                (y * r).sum()
             };
-            let grads = probe(forward(&local, x.clone())).backward();
-            let dx = x.grad(&grads).expect("dx");
-            let dw = local.weight.val().grad(&grads).expect("dW");
-            (dx, dw)
-        };
-        let (dx, dw) = grads_of(&|c, x| ops::conv::forward(c, x));
-        let (want_dx, want_dw) = grads_of(&|c, x| ops::conv::reference(c, x));
-        let (ex, ew) = (worst(dx, want_dx), worst(dw, want_dw));
-        assert!(ex < 1e-3 && ew < 1e-3, "{case:?}: dx {ex}, dW {ew}");
-    }
+            let grads_of = |forward: &dyn Fn(&Conv2d, Tensor<4>) -> Tensor<4>| {
+                let x = x.clone().detach().require_grad();
+                let weight = Param::from_tensor(conv.weight.val().detach().require_grad());
+                let local = Conv2d {
+                    weight,
+                    ..conv.clone()
+                };
+                let grads = probe(forward(&local, x.clone())).backward();
+                let dx = x.grad(&grads).expect("dx");
+                let dw = local.weight.val().grad(&grads).expect("dW");
+                (dx, dw)
+            };
+            let (dx, dw) = grads_of(&|c, x| ops::conv::forward(c, x));
+            let (want_dx, want_dw) = grads_of(&|c, x| ops::conv::reference(c, x));
+            let (ex, ew) = (worst(dx, want_dx), worst(dw, want_dw));
+            assert!(ex < 1e-3 && ew < 1e-3, "{case:?}: dx {ex}, dW {ew}");
+        }
+    });
 }

@@ -33,7 +33,13 @@ enum Command {
 
 /// Parse the command line, run the command, report an error on stderr.
 pub fn main() -> std::process::ExitCode {
-    let result = match Cli::parse().command {
+    let command = Cli::parse().command;
+    // A forced ISA the CPU lacks (`ZM_ISA`) is refused here, before any kernel runs.
+    if let Err(e) = zm_sgemm::init_isa() {
+        eprintln!("zm-robot: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    let result = match command {
         Command::Run(args) => run::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Inspect(args) => inspect::run(args),

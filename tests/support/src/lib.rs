@@ -39,22 +39,6 @@ pub fn figure(line: &str) {
     append(&format!("figure\t{line}"));
 }
 
-/// Whether this x86-64 CPU runs the project's AVX-512 kernels (AVX-512 F, BW, DQ and VL), as
-/// the kernels' own dispatch decides.
-pub fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512bw")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 fn append(line: &str) {
     let Some(path) = std::env::var_os(LOG_VAR) else {
         return;

@@ -49,7 +49,13 @@ struct Cli {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    // A forced ISA the CPU lacks (`ZM_ISA`) is refused here, before any kernel runs.
+    if let Err(e) = zm_sgemm::init_isa() {
+        eprintln!("error: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
+    match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

@@ -1,0 +1,56 @@
+//! GFLOP/s of the packed product under each ISA this CPU has, on the deploy path's shapes.
+//!
+//! `cargo run --release -p zm-sgemm --example gflops [-- REPS]`. One thread (set
+//! `RAYON_NUM_THREADS` to use more); each shape prints one line per ISA.
+
+use std::time::Instant;
+
+use zm_sgemm::{Epilogue, Isa, Lhs, PackedRhs, Run, gemm, on_each_isa};
+
+fn main() {
+    let reps: usize = std::env::args()
+        .nth(1)
+        .map(|r| r.parse().expect("REPS is a count"))
+        .unwrap_or(20);
+    // (m, k, n): ACT's transformer projections and feed-forward at batch 1 (rows = tokens),
+    // and a ResNet-18 layer-1 3×3 convolution as im2col (rows = output pixels).
+    let shapes = [
+        (402, 512, 512),
+        (402, 512, 3200),
+        (402, 3200, 512),
+        (3648, 576, 64),
+    ];
+    for (m, k, n) in shapes {
+        let a: Vec<f32> = (0..m * k).map(|i| (i % 97) as f32 / 97.0 - 0.5).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i % 89) as f32 / 89.0 - 0.5).collect();
+        let offsets = Lhs::dense_offsets(m, k);
+        let runs = [Run {
+            offset: 0,
+            rhs_row: 0,
+        }];
+        let lhs = Lhs {
+            data: &a,
+            row_offsets: &offsets,
+            runs: &runs,
+            run_len: k,
+        };
+        on_each_isa(|isa| {
+            if isa == Isa::Scalar {
+                return;
+            }
+            let rhs = PackedRhs::new(&b, k, n).expect("a packed ISA");
+            let mut c = vec![0.0; m * n];
+            gemm(&lhs, &rhs, &mut c, n, Epilogue::default());
+            let start = Instant::now();
+            for _ in 0..reps {
+                gemm(&lhs, &rhs, &mut c, n, Epilogue::default());
+            }
+            let secs = start.elapsed().as_secs_f64() / reps as f64;
+            let gflops = 2.0 * (m * k * n) as f64 / secs / 1e9;
+            println!(
+                "{m}×{k}×{n} {isa}: {:.2} ms, {gflops:.1} GFLOP/s",
+                secs * 1e3
+            );
+        });
+    }
+}

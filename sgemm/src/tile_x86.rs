@@ -1,0 +1,127 @@
+//! The x86-64 register tiles: AVX-512's 6×64 in 24 zmm accumulators, and AVX2's four 6×16
+//! sub-tiles in 12 ymm accumulators each (16 ymm registers: 12 sums, 2 panel loads, 1
+//! broadcast). Both do one fused multiply-add per product in the same order over `p`, so
+//! they give the same sums bit for bit.
+
+use std::arch::x86_64::*;
+
+use crate::tile::{SUB, Start, TileEnd};
+use crate::{MR, NR};
+
+/// The AVX-512 tile.
+///
+/// # Safety
+/// AVX-512F is available; the rest as [`crate::tile::Tile`].
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn tile_6x64_avx512(
+    kc: usize,
+    a: [*const f32; MR],
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    end: TileEnd,
+) {
+    let mut acc = [[_mm512_setzero_ps(); 4]; MR];
+    for p in 0..kc {
+        // SAFETY: the caller's contract.
+        unsafe {
+            let row = b.add(p * NR);
+            let b0 = _mm512_loadu_ps(row);
+            let b1 = _mm512_loadu_ps(row.add(16));
+            let b2 = _mm512_loadu_ps(row.add(32));
+            let b3 = _mm512_loadu_ps(row.add(48));
+            for r in 0..MR {
+                let av = _mm512_set1_ps(*a[r].add(p));
+                acc[r][0] = _mm512_fmadd_ps(av, b0, acc[r][0]);
+                acc[r][1] = _mm512_fmadd_ps(av, b1, acc[r][1]);
+                acc[r][2] = _mm512_fmadd_ps(av, b2, acc[r][2]);
+                acc[r][3] = _mm512_fmadd_ps(av, b3, acc[r][3]);
+            }
+        }
+    }
+    let zero = _mm512_setzero_ps();
+    for (r, lanes) in acc.iter().enumerate() {
+        for (v, sum) in lanes.iter().enumerate() {
+            let offset = r * ldc + v * 16;
+            // SAFETY: the caller's contract.
+            unsafe {
+                let from = match end.start {
+                    Start::Accumulate => _mm512_loadu_ps(c.add(offset)),
+                    Start::Bias { bias, residual } => {
+                        let bias = _mm512_loadu_ps(bias.add(v * 16));
+                        match residual {
+                            Some(res) => _mm512_add_ps(bias, _mm512_loadu_ps(res.add(offset))),
+                            None => bias,
+                        }
+                    }
+                };
+                let value = _mm512_add_ps(from, *sum);
+                let value = if end.relu {
+                    _mm512_max_ps(value, zero)
+                } else {
+                    value
+                };
+                _mm512_storeu_ps(c.add(offset), value);
+            }
+        }
+    }
+}
+
+/// The AVX2 tile: the panel's four 16-column quarters in turn, each over all `kc` rows (the
+/// six `a` rows stay in L1 between quarters).
+///
+/// # Safety
+/// AVX2 and FMA are available; the rest as [`crate::tile::Tile`].
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn tile_6x64_avx2(
+    kc: usize,
+    a: [*const f32; MR],
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    end: TileEnd,
+) {
+    for quarter in 0..NR / SUB {
+        let col = quarter * SUB;
+        let mut acc = [[_mm256_setzero_ps(); 2]; MR];
+        for p in 0..kc {
+            // SAFETY: the caller's contract.
+            unsafe {
+                let row = b.add(p * NR + col);
+                let b0 = _mm256_loadu_ps(row);
+                let b1 = _mm256_loadu_ps(row.add(8));
+                for r in 0..MR {
+                    let av = _mm256_broadcast_ss(&*a[r].add(p));
+                    acc[r][0] = _mm256_fmadd_ps(av, b0, acc[r][0]);
+                    acc[r][1] = _mm256_fmadd_ps(av, b1, acc[r][1]);
+                }
+            }
+        }
+        let zero = _mm256_setzero_ps();
+        for (r, lanes) in acc.iter().enumerate() {
+            for (v, sum) in lanes.iter().enumerate() {
+                let offset = r * ldc + col + v * 8;
+                // SAFETY: the caller's contract.
+                unsafe {
+                    let from = match end.start {
+                        Start::Accumulate => _mm256_loadu_ps(c.add(offset)),
+                        Start::Bias { bias, residual } => {
+                            let bias = _mm256_loadu_ps(bias.add(col + v * 8));
+                            match residual {
+                                Some(res) => _mm256_add_ps(bias, _mm256_loadu_ps(res.add(offset))),
+                                None => bias,
+                            }
+                        }
+                    };
+                    let value = _mm256_add_ps(from, *sum);
+                    let value = if end.relu {
+                        _mm256_max_ps(value, zero)
+                    } else {
+                        value
+                    };
+                    _mm256_storeu_ps(c.add(offset), value);
+                }
+            }
+        }
+    }
+}
