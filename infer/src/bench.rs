@@ -16,6 +16,7 @@ use zm_model::checkpoint::Normalization;
 use zm_model::diffusion::{DiffusionConfig, DiffusionPolicy};
 use zm_model::fill::{signed_values, unit_values};
 
+use crate::bandwidth::{MemoryFloor, read_bandwidth_gb_s};
 use crate::checkpoint::{Arch, CheckpointFormat, project_camera_keys};
 use crate::error::InferError;
 use crate::network::{Network, NormalizedInput, host_tensor};
@@ -125,6 +126,9 @@ pub struct BenchReport {
     pub backend: Backend,
     /// Which of the network's parts left burn's modules for the deploy path's own kernels.
     pub deploy_path: String,
+    /// The weights one prediction streams over the measured read bandwidth, and how close
+    /// the network's median came to that floor.
+    pub memory_floor: MemoryFloor,
     /// `/proc/loadavg` 1-minute load before and after (a loaded machine slows every figure).
     pub load_average: [f64; 2],
 }
@@ -165,6 +169,7 @@ pub fn bench_network(
         Network::Diffusion(m) => Some(m.sampler().timesteps().len()),
     };
     let deploy_path = deploy_path(&network);
+    let streamed = streamed_bytes(&network);
     let [h, w] = image_hw;
     let steps = network.n_obs_steps();
     let input = || NormalizedInput {
@@ -188,6 +193,9 @@ pub fn bench_network(
             .map(drop)
             .map_err(|e| InferError::Usage(format!("{e:?}")))
     })?;
+    // Measured after the network's runs, so its buffers do not crowd the weights out of memory.
+    let bandwidth = read_bandwidth_gb_s();
+    let network_timing = Timing::of(&network_times);
     let policy = bench_policy(network, image_hw, device.clone())?;
     let (current, goal, pose) = bench_frames(image_hw);
     let predict_times = time(warmup, runs, || {
@@ -202,13 +210,28 @@ pub fn bench_network(
         batch: 1,
         warmup,
         runs,
-        network: Timing::of(&network_times),
+        network: network_timing,
         predict: Timing::of(&predict_times),
         peak_rss_mib: peak_rss_mib().unwrap_or(f64::NAN),
         backend: backend(&device),
         deploy_path,
+        memory_floor: MemoryFloor::new(streamed, bandwidth, network_timing.median_ms),
         load_average: [load_before, load_average()],
     })
+}
+
+/// Weight bytes one batch-1 prediction reads: ACT each parameter once; DP its image encoders
+/// once and its U-Net once per denoising step.
+fn streamed_bytes(network: &Network) -> f64 {
+    let bytes = |params: usize| params as f64 * std::mem::size_of::<f32>() as f64;
+    match network {
+        Network::Act(m) => bytes(m.num_params()),
+        Network::Diffusion(m) => {
+            let encoders: usize = m.rgb_encoders.iter().map(Module::num_params).sum();
+            let steps = m.sampler().timesteps().len();
+            bytes(encoders) + bytes(m.unet.num_params()) * steps as f64
+        }
+    }
 }
 
 fn time(

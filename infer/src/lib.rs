@@ -7,6 +7,7 @@
 //! - [`checkpoint`]: format detection and loading into a [`Network`].
 //! - [`predict_file`]: the normalized-space batch call behind `zm-infer predict --inputs`.
 
+pub mod bandwidth;
 pub mod batch_io;
 pub mod bench;
 pub mod checkpoint;

@@ -13,8 +13,12 @@ fn main() {
         .map(|r| r.parse().expect("REPS is a count"))
         .unwrap_or(20);
     // (m, k, n): ACT's transformer projections and feed-forward at batch 1 (rows = tokens),
-    // and a ResNet-18 layer-1 3×3 convolution as im2col (rows = output pixels).
+    // a ResNet-18 layer-1 3×3 convolution as im2col (rows = output pixels), and a batch-1
+    // temporal convolution of DP's U-Net (its 84 MB weight as the rows, 16 steps as columns).
     let shapes = [
+        (2048, 2048 * 5, 16),
+        (2048, 2048 * 5, 4),
+        (1024, 1024 * 5, 8),
         (402, 512, 512),
         (402, 512, 3200),
         (402, 3200, 512),

@@ -3,9 +3,10 @@
 
 use rayon::prelude::*;
 
-use crate::tile::{Start, TileEnd, tile_for};
+use crate::tile::{SUB, Start, TileEnd, tile_for};
 use crate::{
-    Epilogue, KC, Lhs, MC, MR, NC_PANELS, NR, Out, PARALLEL_MIN_MACS, PackedRhs, active_isa,
+    Epilogue, KC, Lhs, MC, MR, NARROW_KC, NC_PANELS, NR, Out, PARALLEL_MIN_MACS, PackedRhs,
+    active_isa,
 };
 
 /// `c[i, j] = epilogue(Σ_runs Σ_p lhs(i, run, p) · B[run.rhs_row + p, j])` for the
@@ -139,13 +140,17 @@ unsafe fn serial(lhs: &Lhs<'_>, rhs: &PackedRhs, target: Target) {
     }
     let last_run = lhs.runs.len() - 1;
     let tile_6x64 = tile_for(active_isa());
+    // With one panel nothing reuses a block of rows across panels, and `KC`'s short runs of
+    // each row (512 bytes) starve the prefetcher when the rows stream from memory (a batch-1
+    // temporal convolution's 84 MB weight): one panel takes deeper passes.
+    let depth_step = if panels == 1 { NARROW_KC } else { KC };
     let mut edge = [0.0f32; MR * NR];
     for block in (0..m).step_by(MC) {
         let block_rows = MC.min(m - block);
         for group in (0..panels).step_by(NC_PANELS) {
             for (run_index, run) in lhs.runs.iter().enumerate() {
-                for depth in (0..lhs.run_len).step_by(KC) {
-                    let kc = KC.min(lhs.run_len - depth);
+                for depth in (0..lhs.run_len).step_by(depth_step) {
+                    let kc = depth_step.min(lhs.run_len - depth);
                     let first = run_index == 0 && depth == 0;
                     let finish = TileEnd {
                         start: if first { start } else { Start::Accumulate },
@@ -171,14 +176,16 @@ unsafe fn serial(lhs: &Lhs<'_>, rhs: &PackedRhs, target: Target) {
                             unsafe {
                                 if rows == MR && cols == NR {
                                     let end = finish.at(at, panel * NR);
-                                    tile_6x64(kc, a, b, c.add(at), ldc, end);
+                                    tile_6x64(kc, a, b, c.add(at), ldc, end, NR / SUB);
                                 } else {
                                     edge.fill(0.0);
                                     let plain = TileEnd {
                                         start: Start::Accumulate,
                                         relu: false,
                                     };
-                                    tile_6x64(kc, a, b, edge.as_mut_ptr(), NR, plain);
+                                    let blocks = cols.div_ceil(SUB);
+                                    let edge_c = edge.as_mut_ptr();
+                                    tile_6x64(kc, a, b, edge_c, NR, plain, blocks);
                                     let (c, ldc) = (c.add(at), ldc);
                                     finish.scalar(&edge, rows, cols, c, ldc, at, panel * NR);
                                 }

@@ -48,6 +48,11 @@ pub const NR: usize = 64;
 pub const MR: usize = 6;
 /// Depth of one pass over a weight panel: `KC × NR` floats (32 KiB) fit in L1 beside the rows.
 const KC: usize = 128;
+/// Depth of one pass when `B` is a single panel: its `NARROW_KC × NR` block (512 KiB) sits in
+/// L2 while each row streams 8 KiB at a time. Measured on a 2048 × 10240 × 16 product
+/// (`examples/gflops.rs`): 57 ms at `KC`'s depth, 25 ms at the whole depth, 9.2 ms here (one
+/// thread, AVX-512).
+const NARROW_KC: usize = 2048;
 /// Rows per block: a block's `KC`-long row slices (96 KiB) stay in L2 while every panel of
 /// a group passes over them.
 const MC: usize = 192;

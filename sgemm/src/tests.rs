@@ -227,29 +227,44 @@ fn every_tile_matches_the_portable_one() {
             residual: Some(residual.as_ptr()),
         },
     ];
-    for start in starts {
-        for relu in [false, true] {
-            let end = TileEnd { start, relu };
-            let run = |tile: tile::Tile| {
-                let mut c = values(MR * ldc, 33);
-                // SAFETY: every row holds `kc`, `b` holds `kc × NR`, `c`, the bias and the
-                // residual hold `MR` rows of `NR` at stride `ldc`; each tile is run only
-                // under an ISA this CPU has.
-                unsafe { tile(kc, a, b.as_ptr(), c.as_mut_ptr(), ldc, end) };
-                c
-            };
-            let want = run(tile_6x64_portable);
-            let mut simd: Option<Vec<f32>> = None;
-            for isa in Isa::available().into_iter().filter(|&i| i != Isa::Scalar) {
-                let got = run(tile_for(isa));
-                assert!(worst(&got, &want) < 1e-5, "{isa} relu={relu}");
-                if let Some(first) = &simd {
-                    assert_eq!(first, &got, "{isa} differs from the first SIMD tile");
-                }
-                simd = Some(got);
-                zm_test_support::ran_isa("zm-sgemm tiles", isa.name());
+    for (start, relu, blocks) in starts
+        .into_iter()
+        .flat_map(|s| [(s, false), (s, true)])
+        .flat_map(|(s, relu)| (1..=NR / tile::SUB).map(move |w| (s, relu, w)))
+    {
+        let end = TileEnd { start, relu };
+        let run = |tile: tile::Tile| {
+            let mut c = values(MR * ldc, 33);
+            // SAFETY: every row holds `kc`, `b` holds `kc × NR`, `c`, the bias and the
+            // residual hold `MR` rows of `NR` at stride `ldc`; each tile is run only
+            // under an ISA this CPU has.
+            unsafe { tile(kc, a, b.as_ptr(), c.as_mut_ptr(), ldc, end, blocks) };
+            c
+        };
+        let want = run(tile_6x64_portable);
+        let mut simd: Option<Vec<f32>> = None;
+        for isa in Isa::available().into_iter().filter(|&i| i != Isa::Scalar) {
+            let got = run(tile_for(isa));
+            assert!(
+                worst(&got, &want) < 1e-5,
+                "{isa} relu={relu} blocks={blocks}"
+            );
+            // Columns past the blocks are left as they were.
+            let untouched = values(MR * ldc, 33);
+            for r in 0..MR {
+                let past = r * ldc + blocks * tile::SUB..r * ldc + ldc;
+                assert_eq!(
+                    got[past.clone()],
+                    untouched[past],
+                    "{isa} wrote past its blocks"
+                );
             }
-            zm_test_support::ran_isa("zm-sgemm tiles", "scalar");
+            if let Some(first) = &simd {
+                assert_eq!(first, &got, "{isa} differs from the first SIMD tile");
+            }
+            simd = Some(got);
+            zm_test_support::ran_isa("zm-sgemm tiles", isa.name());
         }
+        zm_test_support::ran_isa("zm-sgemm tiles", "scalar");
     }
 }

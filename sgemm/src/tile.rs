@@ -99,12 +99,15 @@ impl TileEnd {
     }
 }
 
-/// One ISA's register tile: `c[r, 0..64] = end(Σ_p a[r][p] · b[p, 0..64])` for the 6 rows.
+/// One ISA's register tile: `c[r, 0..16·blocks] = end(Σ_p a[r][p] · b[p, 0..16·blocks])` for
+/// the 6 rows, `blocks` in `1..=4` ([`SUB`]-column blocks of the panel; a narrow product, such
+/// as a batch-1 temporal convolution's 16 columns, computes only the blocks it stores).
 ///
 /// # Safety
 /// The tile's ISA is available; every `a[r]` holds `kc` values, `b` holds `kc × NR`, `c` holds
 /// `MR` rows of `NR` at stride `ldc`, and so do `end`'s bias (one row) and residual.
-pub(crate) type Tile = unsafe fn(usize, [*const f32; MR], *const f32, *mut f32, usize, TileEnd);
+pub(crate) type Tile =
+    unsafe fn(usize, [*const f32; MR], *const f32, *mut f32, usize, TileEnd, usize);
 
 /// The tile `isa` runs (the portable one for [`Isa::Scalar`] and for an ISA of another
 /// architecture, which [`Isa::supported`] never reports).
@@ -134,8 +137,9 @@ pub(crate) unsafe fn tile_6x64_portable(
     c: *mut f32,
     ldc: usize,
     end: TileEnd,
+    blocks: usize,
 ) {
-    for quarter in 0..NR / SUB {
+    for quarter in 0..blocks.min(NR / SUB) {
         let mut acc = [[0.0f32; SUB]; MR];
         for p in 0..kc {
             // SAFETY: the caller's contract.

@@ -19,8 +19,9 @@ pub(crate) unsafe fn tile_6x64_neon(
     c: *mut f32,
     ldc: usize,
     end: TileEnd,
+    blocks: usize,
 ) {
-    for quarter in 0..NR / SUB {
+    for quarter in 0..blocks.min(NR / SUB) {
         let col = quarter * SUB;
         let mut acc = [[vdupq_n_f32(0.0); 4]; MR];
         for p in 0..kc {

@@ -8,7 +8,7 @@ use std::arch::x86_64::*;
 use crate::tile::{SUB, Start, TileEnd};
 use crate::{MR, NR};
 
-/// The AVX-512 tile.
+/// The AVX-512 tile, `blocks` zmm columns wide.
 ///
 /// # Safety
 /// AVX-512F is available; the rest as [`crate::tile::Tile`].
@@ -20,22 +20,46 @@ pub(crate) unsafe fn tile_6x64_avx512(
     c: *mut f32,
     ldc: usize,
     end: TileEnd,
+    blocks: usize,
 ) {
-    let mut acc = [[_mm512_setzero_ps(); 4]; MR];
+    // SAFETY: the caller's contract.
+    unsafe {
+        match blocks {
+            1 => tile_avx512::<1>(kc, a, b, c, ldc, end),
+            2 => tile_avx512::<2>(kc, a, b, c, ldc, end),
+            3 => tile_avx512::<3>(kc, a, b, c, ldc, end),
+            _ => tile_avx512::<4>(kc, a, b, c, ldc, end),
+        }
+    }
+}
+
+/// The AVX-512 tile with `V` zmm accumulators per row (a constant, so they stay in registers).
+///
+/// # Safety
+/// As [`tile_6x64_avx512`].
+#[target_feature(enable = "avx512f")]
+unsafe fn tile_avx512<const V: usize>(
+    kc: usize,
+    a: [*const f32; MR],
+    b: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    end: TileEnd,
+) {
+    let mut acc = [[_mm512_setzero_ps(); V]; MR];
     for p in 0..kc {
         // SAFETY: the caller's contract.
         unsafe {
             let row = b.add(p * NR);
-            let b0 = _mm512_loadu_ps(row);
-            let b1 = _mm512_loadu_ps(row.add(16));
-            let b2 = _mm512_loadu_ps(row.add(32));
-            let b3 = _mm512_loadu_ps(row.add(48));
-            for r in 0..MR {
+            let mut lanes = [_mm512_setzero_ps(); V];
+            for (v, lane) in lanes.iter_mut().enumerate() {
+                *lane = _mm512_loadu_ps(row.add(v * 16));
+            }
+            for (r, sums) in acc.iter_mut().enumerate() {
                 let av = _mm512_set1_ps(*a[r].add(p));
-                acc[r][0] = _mm512_fmadd_ps(av, b0, acc[r][0]);
-                acc[r][1] = _mm512_fmadd_ps(av, b1, acc[r][1]);
-                acc[r][2] = _mm512_fmadd_ps(av, b2, acc[r][2]);
-                acc[r][3] = _mm512_fmadd_ps(av, b3, acc[r][3]);
+                for (sum, &lane) in sums.iter_mut().zip(&lanes) {
+                    *sum = _mm512_fmadd_ps(av, lane, *sum);
+                }
             }
         }
     }
@@ -80,8 +104,9 @@ pub(crate) unsafe fn tile_6x64_avx2(
     c: *mut f32,
     ldc: usize,
     end: TileEnd,
+    blocks: usize,
 ) {
-    for quarter in 0..NR / SUB {
+    for quarter in 0..blocks.min(NR / SUB) {
         let col = quarter * SUB;
         let mut acc = [[_mm256_setzero_ps(); 2]; MR];
         for p in 0..kc {

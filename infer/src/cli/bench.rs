@@ -123,6 +123,15 @@ pub fn run(args: BenchArgs) -> Result<(), InferError> {
             "deploy path: {}; kernels' ISA: {}",
             report.deploy_path, report.backend.isa
         );
+        let floor = &report.memory_floor;
+        println!(
+            "memory floor: {:.1} ms ({:.2} GB of weights per prediction at {:.1} GB/s read \
+             bandwidth); the network ran at {:.2}× the floor",
+            floor.floor_ms,
+            floor.bytes_per_prediction / 1e9,
+            floor.bandwidth_gb_s,
+            floor.times_floor
+        );
     }
     Ok(())
 }

@@ -187,7 +187,8 @@ mod tests {
                 values(1003, 4),
             );
             let v0: Vec<f32> = v0.iter().map(|v| v.abs()).collect();
-            let step = |run: &dyn Fn(&mut [f32], &mut [f32], &mut [f32])| {
+            type Step<'a> = &'a dyn Fn(&mut [f32], &mut [f32], &mut [f32]);
+            let step = |run: Step| {
                 let (mut p, mut m, mut v) = (p0.clone(), m0.clone(), v0.clone());
                 run(&mut p, &mut m, &mut v);
                 (p, m, v)

@@ -7,7 +7,8 @@
 //! gradient, weight gradient) wrote its output three times, and the bias was one more pass.
 //! Here the output is written by the product alone (the bias, when there is one, is its
 //! starting value), and both gradients read their transposed operands in place through
-//! strides. The product is the same `gemm` crate kernel that burn-flex runs.
+//! strides. The product is the same `gemm` crate kernel that burn-flex runs, except for
+//! products at most one packed panel wide ([`narrow_product`]), which run on zm-sgemm.
 
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
@@ -174,12 +175,62 @@ fn values(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().expect(ACCEPTED)
 }
 
+/// `x·weight + bias` on zm-sgemm when the product is at most one packed panel
+/// ([`zm_sgemm::NR`] columns) wide, `None` otherwise or under `ZM_ISA=scalar`.
+///
+/// Why: a batch-1 temporal convolution of Diffusion Policy's U-Net is such a product, its
+/// weight `[c_out, c_in·k]` as `x` and the unfolded 16-step input as `weight`. zm-sgemm reads
+/// `x`'s rows in place and packs only the narrow right-hand side, so the convolution's weight
+/// streams from memory once, where the `gemm` crate packs both operands on every call; and its
+/// narrow tiles compute only the columns there are.
+fn narrow_product(
+    (m, k, n): (usize, usize, usize),
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Option<Vec<f32>> {
+    if n == 0 || n > zm_sgemm::NR || k == 0 {
+        return None;
+    }
+    let rhs = zm_sgemm::PackedRhs::new(weight, k, n)?;
+    let zeros = vec![0.0; n];
+    let offsets = zm_sgemm::Lhs::dense_offsets(m, k);
+    let runs = [zm_sgemm::Run {
+        offset: 0,
+        rhs_row: 0,
+    }];
+    let lhs = zm_sgemm::Lhs {
+        data: x,
+        row_offsets: &offsets,
+        runs: &runs,
+        run_len: k,
+    };
+    // The output starts at the bias (or zero) and is written once, never read first.
+    let epilogue = zm_sgemm::Epilogue {
+        bias: Some(bias.unwrap_or(&zeros)),
+        ..Default::default()
+    };
+    let mut out = vec![0.0; m * n];
+    zm_sgemm::gemm(&lhs, &rhs, &mut out, n, epilogue);
+    Some(out)
+}
+
 /// The forward product on flex tensors.
 fn forward_product(x: &FlexTensor, weight: &FlexTensor, bias: Option<&FlexTensor>) -> FlexTensor {
     let ([rows, d_in], x) = contiguous_f32::<2>(x).expect(ACCEPTED);
     let ([w_in, d_out], weight) = contiguous_f32::<2>(weight).expect(ACCEPTED);
     assert_eq!(d_in, w_in, "{ACCEPTED}");
     let bias = bias.map(|b| contiguous_f32::<1>(b).expect(ACCEPTED).1);
+    let shape = (rows, d_in, d_out);
+    let narrow = narrow_product(
+        shape,
+        values(&x),
+        values(&weight),
+        bias.as_ref().map(values),
+    );
+    if let Some(y) = narrow {
+        return f32_tensor(y, [rows, d_out]);
+    }
     let y = product(
         (rows, d_in, d_out),
         Strided::dense(values(&x), d_in),

@@ -2,7 +2,9 @@
 //! product `a·b` (DP's temporal convolutions are such products).
 //!
 //! Kernel: [`zm_kernels::linear`] (one strided product per direction, outputs written once)
-//! while training on flex with f32 values; else burn's `Linear` / `matmul`.
+//! while training on flex with f32 values, and for the plain product also at inference on flex
+//! (a batch-1 temporal convolution streams its weight once there); else burn's `Linear` /
+//! `matmul`.
 
 use burn::nn::Linear;
 use burn::tensor::Tensor;
@@ -40,11 +42,11 @@ pub fn matmul_reference(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
     a.matmul(b)
 }
 
-/// `a·b` for `a [m, k]` and `b [k, n]`, on the kernel while training on flex (the bias-free
+/// `a·b` for `a [m, k]` and `b [k, n]`, on the kernel on flex, training or not (the bias-free
 /// layer with `a` as its input and `b` as its weight).
 pub fn matmul(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
     #[cfg(feature = "kernels")]
-    if applies(&a, &b) {
+    if super::on_flex(&a.device()) && zm_kernels::linear::accepts(&a, &b) {
         return zm_kernels::linear::linear(a, b, None);
     }
     matmul_reference(a, b)

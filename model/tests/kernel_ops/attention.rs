@@ -2,7 +2,7 @@
 //! (scores, padding mask, softmax, dropout with the same factors, product with v): the same
 //! output and, with the `autodiff` feature, the same gradients of q, k and v.
 
-use super::{max_diff, ramp};
+use super::{max_diff, on_each_isa, ramp};
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 use zm_model::kernels::attention_core::{attention_core, available, keep_factors};
 use zm_model::ops;

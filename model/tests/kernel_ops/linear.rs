@@ -2,7 +2,7 @@
 //! and, with the `autodiff` feature, the same gradients of the input, the weight and the bias,
 //! on one thread's size and on a product split across threads.
 
-use super::{max_diff, ramp};
+use super::{max_diff, on_each_isa, ramp};
 use burn::module::Param;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor};
@@ -62,4 +62,23 @@ fn linear_is_its_reference_in_inference() {
     let x = tensor::<3>([2, 37, 24], 3, &device);
     let got = ops::linear::forward(&layer, x.clone());
     assert_eq!(max_diff(got, ops::linear::reference(&layer, x)), 0.0);
+}
+
+/// The plain product at inference (a batch-1 temporal convolution: the weight as `a`, a few
+/// steps as `b`'s columns) on each ISA: narrow products on zm-sgemm, wider ones on the `gemm`
+/// crate, all matching burn's `matmul`, with rows enough to split across threads.
+#[test]
+fn matmul_matches_its_reference_at_inference() {
+    let device = Device::flex();
+    on_each_isa("matmul_matches_its_reference_at_inference", &device, || {
+        for (m, k, n) in [(300, 700, 4), (301, 2100, 16), (7, 5, 64), (50, 40, 100)] {
+            let a = tensor::<2>([m, k], 5, &device);
+            let b = tensor::<2>([k, n], 6, &device);
+            let got = ops::linear::matmul(a.clone(), b.clone());
+            let want = ops::linear::matmul_reference(a, b);
+            let d = max_diff(got, want);
+            // Sums of k products of values in [-1, 1]: rounding grows with k.
+            assert!(d < 1e-5 * k as f32, "{m}×{k}×{n}: {d}");
+        }
+    });
 }
