@@ -19,11 +19,24 @@ fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 fn folded_trunk_and_act_match_burn() {
     let tmp = tempfile::tempdir().unwrap();
     common::lerobot_checkpoint("act_small", tmp.path());
+    zm_sgemm::on_each_isa(|isa| {
+        folded_trunk_and_act_match_burn_on(isa, tmp.path());
+        zm_test_support::ran_isa("folded_trunk_and_act_match_burn", isa.name());
+    });
+}
+
+fn folded_trunk_and_act_match_burn_on(isa: zm_sgemm::Isa, checkpoint: &std::path::Path) {
     let device = Device::flex();
-    let Network::Act(net) = load_network(tmp.path(), &device).unwrap().network else {
+    let Network::Act(net) = load_network(checkpoint, &device).unwrap().network else {
         panic!("ACT expected");
     };
-    assert!(net.is_fast());
+    // Under scalar the folded trunk runs on the `gemm` crate, and the transformer on burn.
+    assert!(net.is_fast(), "{isa}: not the folded trunk");
+    assert_eq!(
+        net.has_fast_transformer(),
+        isa != zm_sgemm::Isa::Scalar,
+        "{isa}: the packed transformer"
+    );
     // An odd size exercises the padding and rounding of every stride-2 stage.
     let (b, h, w) = (2, 77, 130);
     let pixels = unit_values("fast.images", b * 2 * 3 * h * w);
@@ -52,7 +65,7 @@ fn folded_trunk_and_act_match_burn() {
     assert_eq!((got.h, got.w, got.c), (3, 5, 512));
     let d_trunk = max_abs_diff(&got.data, &want);
     let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
-    eprintln!("layer4: max-abs {d_trunk:.2e} (max |x| {scale:.2})");
+    eprintln!("{isa}: layer4: max-abs {d_trunk:.2e} (max |x| {scale:.2})");
     assert!(d_trunk <= 1e-4 * scale.max(1.0), "{d_trunk}");
 
     let state = Tensor::<2>::from_data(
@@ -75,6 +88,6 @@ fn folded_trunk_and_act_match_burn() {
     net.forward_inference(other, zero_state()).unwrap();
     let again = values(net.forward_inference(images, Some(state)).unwrap());
     assert_eq!(again, got);
-    eprintln!("ACT actions: max-abs {d_act:.2e}");
+    eprintln!("{isa}: ACT actions: max-abs {d_act:.2e}");
     assert!(d_act <= 1e-5, "{d_act}");
 }

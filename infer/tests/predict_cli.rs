@@ -1,6 +1,7 @@
 //! `zm-infer predict --inputs` end to end: the binary on LeRobot checkpoints rebuilt from the
 //! committed parity fixtures must reproduce the PyTorch peer's `action` (expected.json) within
-//! 1e-4, and a project checkpoint holding the same weights must give the same output.
+//! 1e-4, and a project checkpoint holding the same weights must give the same output, under
+//! every ISA this CPU has (`ZM_ISA`).
 
 use crate::common;
 
@@ -20,8 +21,14 @@ use zm_model::lerobot::read_safetensors;
 
 const TOLERANCE: f32 = 1e-4;
 
-fn run_predict(checkpoint: &Path, inputs: &Path, output: &Path) -> (Vec<usize>, Vec<f32>) {
+fn run_predict(
+    isa: zm_sgemm::Isa,
+    checkpoint: &Path,
+    inputs: &Path,
+    output: &Path,
+) -> (Vec<usize>, Vec<f32>) {
     let status = Command::new(env!("CARGO_BIN_EXE_zm-infer"))
+        .env(zm_sgemm::ISA_ENV, isa.name())
         .args(["predict", "--checkpoint"])
         .arg(checkpoint)
         .arg("--inputs")
@@ -59,6 +66,13 @@ fn save_as_project(lerobot_dir: &Path, out: &Path) {
 }
 
 fn check_fixture(name: &str, dp_horizon: Option<usize>, also_project: bool) {
+    for isa in zm_sgemm::Isa::available() {
+        check_fixture_on(isa, name, dp_horizon, also_project);
+        zm_test_support::ran_isa(&format!("{name} matches the peer"), isa.name());
+    }
+}
+
+fn check_fixture_on(isa: zm_sgemm::Isa, name: &str, dp_horizon: Option<usize>, also_project: bool) {
     let tmp = tempfile::tempdir().expect("tempdir");
     let lerobot = tmp.path().join("lerobot");
     common::lerobot_checkpoint(name, &lerobot);
@@ -66,23 +80,27 @@ fn check_fixture(name: &str, dp_horizon: Option<usize>, also_project: bool) {
     let inputs = tmp.path().join("in.safetensors");
     common::write_formula_inputs(&expected, dp_horizon, &inputs);
 
-    let (shape, got) = run_predict(&lerobot, &inputs, &tmp.path().join("out.safetensors"));
+    let (shape, got) = run_predict(isa, &lerobot, &inputs, &tmp.path().join("out.safetensors"));
     let want = &expected.outputs["action"];
     assert_eq!(shape, want.shape, "{name}: action shape");
     let diff = max_abs_diff(&got, &want.values);
-    eprintln!("{name}: CLI on the LeRobot checkpoint, max-abs diff {diff:.3e}");
-    assert!(diff <= TOLERANCE, "{name}: {diff:e} > {TOLERANCE:e}");
+    eprintln!("{name}, {isa}: CLI on the LeRobot checkpoint, max-abs diff {diff:.3e}");
+    assert!(diff <= TOLERANCE, "{name}, {isa}: {diff:e} > {TOLERANCE:e}");
 
     if !also_project {
         return;
     }
     let project = tmp.path().join("project");
     save_as_project(&lerobot, &project);
-    let (shape2, got2) = run_predict(&project, &inputs, &tmp.path().join("out2.safetensors"));
+    let out2 = tmp.path().join("out2.safetensors");
+    let (shape2, got2) = run_predict(isa, &project, &inputs, &out2);
     assert_eq!(shape2, shape);
     let diff2 = max_abs_diff(&got2, &want.values);
-    eprintln!("{name}: CLI on the project checkpoint, max-abs diff {diff2:.3e}");
-    assert!(diff2 <= TOLERANCE, "{name}: {diff2:e} > {TOLERANCE:e}");
+    eprintln!("{name}, {isa}: CLI on the project checkpoint, max-abs diff {diff2:.3e}");
+    assert!(
+        diff2 <= TOLERANCE,
+        "{name}, {isa}: {diff2:e} > {TOLERANCE:e}"
+    );
 }
 
 #[test]
