@@ -7,8 +7,8 @@
 //! gradient, weight gradient) wrote its output three times, and the bias was one more pass.
 //! Here the output is written by the product alone (the bias, when there is one, is its
 //! starting value), and both gradients read their transposed operands in place through
-//! strides. The product is the same `gemm` crate kernel that burn-flex runs, except for
-//! products at most one packed panel wide ([`narrow_product`]), which run on zm-sgemm.
+//! strides. The forward product runs on zm-sgemm ([`packed_product`]); the gradients, and
+//! everything under `ZM_ISA=scalar`, on the `gemm` crate kernel that burn-flex runs.
 
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
@@ -99,6 +99,9 @@ fn product(
             && bias.is_none_or(|bias| bias.len() == n),
         "{ACCEPTED}"
     );
+    if let Some(out) = packed_product((m, k, n), a, b, bias) {
+        return out;
+    }
     let mut out = match bias {
         Some(bias) => bias.repeat(m),
         None if k == 0 => vec![0.0; m * n],
@@ -175,39 +178,49 @@ fn values(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().expect(ACCEPTED)
 }
 
-/// `x·weight + bias` on zm-sgemm when the product is at most one packed panel
-/// ([`zm_sgemm::NR`] columns) wide, `None` otherwise or under `ZM_ISA=scalar`.
+/// The `m × n` product `start + a·b` on zm-sgemm when both operands are dense rows (the
+/// forward product), `None` otherwise or under `ZM_ISA=scalar`.
 ///
-/// Why: a batch-1 temporal convolution of Diffusion Policy's U-Net is such a product, its
-/// weight `[c_out, c_in·k]` as `x` and the unfolded 16-step input as `weight`. zm-sgemm reads
-/// `x`'s rows in place and packs only the narrow right-hand side, so the convolution's weight
-/// streams from memory once, where the `gemm` crate packs both operands on every call; and its
-/// narrow tiles compute only the columns there are.
-fn narrow_product(
+/// Why: zm-sgemm's tiles reach about 1.6× the `gemm` crate's rate on ACT's training products
+/// (`zm-sgemm`'s `examples/gflops.rs`), and a narrow product (a batch-1 temporal convolution
+/// of Diffusion Policy's U-Net: its weight `[c_out, c_in·k]` as `a`, the unfolded 16-step
+/// input as `b`) reads `a`'s rows in place, so that weight streams from memory once, where the
+/// `gemm` crate packs both operands on every call. The gradients' transposed operands stay on
+/// the `gemm` crate, which reads them through strides: packing or copying them per call cost
+/// more than the faster tiles gained (ACT's train step went from 3.4 s to 4.1 s).
+fn packed_product(
     (m, k, n): (usize, usize, usize),
-    x: &[f32],
-    weight: &[f32],
+    a: Strided,
+    b: Strided,
     bias: Option<&[f32]>,
 ) -> Option<Vec<f32>> {
-    if n == 0 || n > zm_sgemm::NR || k == 0 {
+    let dense = a.col == 1 && b.col == 1 && b.row == n;
+    if !dense || m == 0 || n == 0 || k == 0 {
         return None;
     }
-    let rhs = zm_sgemm::PackedRhs::new(weight, k, n)?;
-    let zeros = vec![0.0; n];
-    let offsets = zm_sgemm::Lhs::dense_offsets(m, k);
+    let rhs = zm_sgemm::PackedRhs::new(&b.data[..k * n], k, n)?;
+    let zeros;
+    let start = match bias {
+        Some(bias) => bias,
+        None => {
+            zeros = vec![0.0; n];
+            &zeros
+        }
+    };
+    let offsets = zm_sgemm::Lhs::dense_offsets(m, a.row);
     let runs = [zm_sgemm::Run {
         offset: 0,
         rhs_row: 0,
     }];
     let lhs = zm_sgemm::Lhs {
-        data: x,
+        data: a.data,
         row_offsets: &offsets,
         runs: &runs,
         run_len: k,
     };
     // The output starts at the bias (or zero) and is written once, never read first.
     let epilogue = zm_sgemm::Epilogue {
-        bias: Some(bias.unwrap_or(&zeros)),
+        bias: Some(start),
         ..Default::default()
     };
     let mut out = vec![0.0; m * n];
@@ -221,16 +234,6 @@ fn forward_product(x: &FlexTensor, weight: &FlexTensor, bias: Option<&FlexTensor
     let ([w_in, d_out], weight) = contiguous_f32::<2>(weight).expect(ACCEPTED);
     assert_eq!(d_in, w_in, "{ACCEPTED}");
     let bias = bias.map(|b| contiguous_f32::<1>(b).expect(ACCEPTED).1);
-    let shape = (rows, d_in, d_out);
-    let narrow = narrow_product(
-        shape,
-        values(&x),
-        values(&weight),
-        bias.as_ref().map(values),
-    );
-    if let Some(y) = narrow {
-        return f32_tensor(y, [rows, d_out]);
-    }
     let y = product(
         (rows, d_in, d_out),
         Strided::dense(values(&x), d_in),

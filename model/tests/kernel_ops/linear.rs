@@ -25,33 +25,40 @@ fn layer(d_in: usize, d_out: usize, bias: bool, device: &Device) -> Linear {
 #[test]
 fn linear_matches_its_reference_with_gradients() {
     let device = Device::flex().autodiff();
-    // (batch, rows, d_in, d_out): one thread's product, then one split across threads.
-    for (b, l, d_in, d_out) in [(2, 37, 24, 40), (4, 50, 96, 80)] {
-        for bias in [true, false] {
-            let layer = layer(d_in, d_out, bias, &device);
-            let x = tensor::<3>([b, l, d_in], 3, &device).require_grad();
-            let weights = tensor::<3>([b, l, d_out], 4, &device);
-            let got = ops::linear::forward(&layer, x.clone());
-            let want = ops::linear::reference(&layer, x.clone());
-            let case = format!("{b}×{l}×{d_in}→{d_out}, bias {bias}");
-            assert!(
-                max_diff(got.clone(), want.clone()) < 1e-4,
-                "{case}: forward"
-            );
-            let got = (got * weights.clone()).sum().backward();
-            let want = (want * weights).sum().backward();
-            let dx = max_diff(x.grad(&got).expect("dx"), x.grad(&want).expect("dx"));
-            assert!(dx < 1e-4, "{case}: dx {dx}");
-            let w = layer.weight.val();
-            let dw = max_diff(w.grad(&got).expect("dw"), w.grad(&want).expect("dw"));
-            assert!(dw < 1e-3, "{case}: dweight {dw}");
-            if let Some(bias) = &layer.bias {
-                let bias = bias.val();
-                let db = max_diff(bias.grad(&got).expect("db"), bias.grad(&want).expect("db"));
-                assert!(db < 1e-3, "{case}: dbias {db}");
+    on_each_isa(
+        "linear_matches_its_reference_with_gradients",
+        &device,
+        || {
+            // (batch, rows, d_in, d_out): one thread's product, then one split across threads.
+            for (b, l, d_in, d_out) in [(2, 37, 24, 40), (4, 50, 96, 80)] {
+                for bias in [true, false] {
+                    let layer = layer(d_in, d_out, bias, &device);
+                    let x = tensor::<3>([b, l, d_in], 3, &device).require_grad();
+                    let weights = tensor::<3>([b, l, d_out], 4, &device);
+                    let got = ops::linear::forward(&layer, x.clone());
+                    let want = ops::linear::reference(&layer, x.clone());
+                    let case = format!("{b}×{l}×{d_in}→{d_out}, bias {bias}");
+                    assert!(
+                        max_diff(got.clone(), want.clone()) < 1e-4,
+                        "{case}: forward"
+                    );
+                    let got = (got * weights.clone()).sum().backward();
+                    let want = (want * weights).sum().backward();
+                    let dx = max_diff(x.grad(&got).expect("dx"), x.grad(&want).expect("dx"));
+                    assert!(dx < 1e-4, "{case}: dx {dx}");
+                    let w = layer.weight.val();
+                    let dw = max_diff(w.grad(&got).expect("dw"), w.grad(&want).expect("dw"));
+                    assert!(dw < 1e-3, "{case}: dweight {dw}");
+                    if let Some(bias) = &layer.bias {
+                        let bias = bias.val();
+                        let db =
+                            max_diff(bias.grad(&got).expect("db"), bias.grad(&want).expect("db"));
+                        assert!(db < 1e-3, "{case}: dbias {db}");
+                    }
+                }
             }
-        }
-    }
+        },
+    );
 }
 
 /// Off the autodiff device it is burn's layer itself.
