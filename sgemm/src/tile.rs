@@ -99,6 +99,63 @@ impl TileEnd {
     }
 }
 
+/// One SIMD register of `f32` lanes, so that every ISA's tile finishes its sums with the one
+/// [`store_lanes`]. Implemented by `tile_x86` and `tile_neon` with their ISA's intrinsics.
+pub(crate) trait Lanes: Copy {
+    /// `p[0..lanes]`.
+    ///
+    /// # Safety
+    /// The ISA is available and `p` holds a register's worth of values.
+    unsafe fn load(p: *const f32) -> Self;
+    /// `self + other`, lane by lane.
+    ///
+    /// # Safety
+    /// The ISA is available.
+    unsafe fn add(self, other: Self) -> Self;
+    /// `max(self, 0)`, lane by lane.
+    ///
+    /// # Safety
+    /// The ISA is available.
+    unsafe fn relu(self) -> Self;
+    /// `p[0..lanes] = self`.
+    ///
+    /// # Safety
+    /// The ISA is available and `p` has room for a register's worth of values.
+    unsafe fn store(self, p: *mut f32);
+}
+
+/// `c[offset..] = end(sum)` for one register of a tile's sums, `col` columns into the tile's
+/// bias: the start (`C` itself, or the bias plus the residual), then the clamp.
+///
+/// # Safety
+/// The register's ISA is available; `offset` and `col` are inside `c`, the residual and the
+/// bias as for [`Tile`].
+#[inline(always)]
+pub(crate) unsafe fn store_lanes<V: Lanes>(
+    end: TileEnd,
+    sum: V,
+    c: *mut f32,
+    offset: usize,
+    col: usize,
+) {
+    // SAFETY: the caller's contract.
+    unsafe {
+        let from = match end.start {
+            Start::Accumulate => V::load(c.add(offset)),
+            Start::Bias { bias, residual } => {
+                let bias = V::load(bias.add(col));
+                match residual {
+                    Some(res) => bias.add(V::load(res.add(offset))),
+                    None => bias,
+                }
+            }
+        };
+        let value = from.add(sum);
+        let value = if end.relu { value.relu() } else { value };
+        value.store(c.add(offset));
+    }
+}
+
 /// One ISA's register tile: `c[r, 0..16·blocks] = end(Σ_p a[r][p] · b[p, 0..16·blocks])` for
 /// the 6 rows, `blocks` in `1..=4` ([`SUB`]-column blocks of the panel; a narrow product, such
 /// as a batch-1 temporal convolution's 16 columns, computes only the blocks it stores).

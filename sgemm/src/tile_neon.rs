@@ -4,7 +4,7 @@
 
 use std::arch::aarch64::*;
 
-use crate::tile::{SUB, Start, TileEnd};
+use crate::tile::{Lanes, SUB, TileEnd, store_lanes};
 use crate::{MR, NR};
 
 /// The NEON tile.
@@ -41,31 +41,35 @@ pub(crate) unsafe fn tile_6x64_neon(
                 }
             }
         }
-        let zero = vdupq_n_f32(0.0);
         for (r, lanes) in acc.iter().enumerate() {
-            for (v, sum) in lanes.iter().enumerate() {
-                let offset = r * ldc + col + v * 4;
+            for (v, &sum) in lanes.iter().enumerate() {
+                let at = col + v * 4;
                 // SAFETY: the caller's contract.
-                unsafe {
-                    let from = match end.start {
-                        Start::Accumulate => vld1q_f32(c.add(offset)),
-                        Start::Bias { bias, residual } => {
-                            let bias = vld1q_f32(bias.add(col + v * 4));
-                            match residual {
-                                Some(res) => vaddq_f32(bias, vld1q_f32(res.add(offset))),
-                                None => bias,
-                            }
-                        }
-                    };
-                    let value = vaddq_f32(from, *sum);
-                    let value = if end.relu {
-                        vmaxq_f32(value, zero)
-                    } else {
-                        value
-                    };
-                    vst1q_f32(c.add(offset), value);
-                }
+                unsafe { store_lanes(end, sum, c, r * ldc + at, at) };
             }
         }
+    }
+}
+
+impl Lanes for float32x4_t {
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { vld1q_f32(p) }
+    }
+    #[inline(always)]
+    unsafe fn add(self, other: Self) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { vaddq_f32(self, other) }
+    }
+    #[inline(always)]
+    unsafe fn relu(self) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { vmaxq_f32(self, vdupq_n_f32(0.0)) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        // SAFETY: the caller's contract.
+        unsafe { vst1q_f32(p, self) }
     }
 }

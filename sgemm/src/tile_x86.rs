@@ -5,7 +5,7 @@
 
 use std::arch::x86_64::*;
 
-use crate::tile::{SUB, Start, TileEnd};
+use crate::tile::{Lanes, SUB, TileEnd, store_lanes};
 use crate::{MR, NR};
 
 /// The AVX-512 tile, `blocks` zmm columns wide.
@@ -63,30 +63,10 @@ unsafe fn tile_avx512<const V: usize>(
             }
         }
     }
-    let zero = _mm512_setzero_ps();
     for (r, lanes) in acc.iter().enumerate() {
-        for (v, sum) in lanes.iter().enumerate() {
-            let offset = r * ldc + v * 16;
+        for (v, &sum) in lanes.iter().enumerate() {
             // SAFETY: the caller's contract.
-            unsafe {
-                let from = match end.start {
-                    Start::Accumulate => _mm512_loadu_ps(c.add(offset)),
-                    Start::Bias { bias, residual } => {
-                        let bias = _mm512_loadu_ps(bias.add(v * 16));
-                        match residual {
-                            Some(res) => _mm512_add_ps(bias, _mm512_loadu_ps(res.add(offset))),
-                            None => bias,
-                        }
-                    }
-                };
-                let value = _mm512_add_ps(from, *sum);
-                let value = if end.relu {
-                    _mm512_max_ps(value, zero)
-                } else {
-                    value
-                };
-                _mm512_storeu_ps(c.add(offset), value);
-            }
+            unsafe { store_lanes(end, sum, c, r * ldc + v * 16, v * 16) };
         }
     }
 }
@@ -122,31 +102,58 @@ pub(crate) unsafe fn tile_6x64_avx2(
                 }
             }
         }
-        let zero = _mm256_setzero_ps();
         for (r, lanes) in acc.iter().enumerate() {
-            for (v, sum) in lanes.iter().enumerate() {
-                let offset = r * ldc + col + v * 8;
+            for (v, &sum) in lanes.iter().enumerate() {
+                let at = col + v * 8;
                 // SAFETY: the caller's contract.
-                unsafe {
-                    let from = match end.start {
-                        Start::Accumulate => _mm256_loadu_ps(c.add(offset)),
-                        Start::Bias { bias, residual } => {
-                            let bias = _mm256_loadu_ps(bias.add(col + v * 8));
-                            match residual {
-                                Some(res) => _mm256_add_ps(bias, _mm256_loadu_ps(res.add(offset))),
-                                None => bias,
-                            }
-                        }
-                    };
-                    let value = _mm256_add_ps(from, *sum);
-                    let value = if end.relu {
-                        _mm256_max_ps(value, zero)
-                    } else {
-                        value
-                    };
-                    _mm256_storeu_ps(c.add(offset), value);
-                }
+                unsafe { store_lanes(end, sum, c, r * ldc + at, at) };
             }
         }
+    }
+}
+
+impl Lanes for __m512 {
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_loadu_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn add(self, other: Self) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_add_ps(self, other) }
+    }
+    #[inline(always)]
+    unsafe fn relu(self) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_max_ps(self, _mm512_setzero_ps()) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_storeu_ps(p, self) }
+    }
+}
+
+impl Lanes for __m256 {
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_loadu_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn add(self, other: Self) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_add_ps(self, other) }
+    }
+    #[inline(always)]
+    unsafe fn relu(self) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_max_ps(self, _mm256_setzero_ps()) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_storeu_ps(p, self) }
     }
 }
