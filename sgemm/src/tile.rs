@@ -124,6 +124,37 @@ pub(crate) trait Lanes: Copy {
     unsafe fn store(self, p: *mut f32);
 }
 
+/// Implements [`Lanes`] for `$register` from its ISA's unaligned load, add, max, zero and
+/// unaligned store.
+macro_rules! lanes {
+    ($register:ty, $load:ident, $add:ident, $max:ident, $zero:expr, $store:ident) => {
+        impl crate::tile::Lanes for $register {
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> Self {
+                // SAFETY: the caller's contract.
+                unsafe { $load(p) }
+            }
+            #[inline(always)]
+            unsafe fn add(self, other: Self) -> Self {
+                // SAFETY: the caller's contract.
+                unsafe { $add(self, other) }
+            }
+            #[inline(always)]
+            unsafe fn relu(self) -> Self {
+                // SAFETY: the caller's contract.
+                unsafe { $max(self, $zero) }
+            }
+            #[inline(always)]
+            unsafe fn store(self, p: *mut f32) {
+                // SAFETY: the caller's contract.
+                unsafe { $store(p, self) }
+            }
+        }
+    };
+}
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+pub(crate) use lanes;
+
 /// `c[offset..] = end(sum)` for one register of a tile's sums, `col` columns into the tile's
 /// bias: the start (`C` itself, or the bias plus the residual), then the clamp.
 ///

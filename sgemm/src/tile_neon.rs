@@ -4,7 +4,7 @@
 
 use std::arch::aarch64::*;
 
-use crate::tile::{Lanes, SUB, TileEnd, store_lanes};
+use crate::tile::{SUB, TileEnd, lanes, store_lanes};
 use crate::{MR, NR};
 
 /// The NEON tile.
@@ -51,25 +51,11 @@ pub(crate) unsafe fn tile_6x64_neon(
     }
 }
 
-impl Lanes for float32x4_t {
-    #[inline(always)]
-    unsafe fn load(p: *const f32) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { vld1q_f32(p) }
-    }
-    #[inline(always)]
-    unsafe fn add(self, other: Self) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { vaddq_f32(self, other) }
-    }
-    #[inline(always)]
-    unsafe fn relu(self) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { vmaxq_f32(self, vdupq_n_f32(0.0)) }
-    }
-    #[inline(always)]
-    unsafe fn store(self, p: *mut f32) {
-        // SAFETY: the caller's contract.
-        unsafe { vst1q_f32(p, self) }
-    }
-}
+lanes!(
+    float32x4_t,
+    vld1q_f32,
+    vaddq_f32,
+    vmaxq_f32,
+    vdupq_n_f32(0.0),
+    vst1q_f32
+);

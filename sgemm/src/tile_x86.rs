@@ -5,7 +5,7 @@
 
 use std::arch::x86_64::*;
 
-use crate::tile::{Lanes, SUB, TileEnd, store_lanes};
+use crate::tile::{SUB, TileEnd, lanes, store_lanes};
 use crate::{MR, NR};
 
 /// The AVX-512 tile, `blocks` zmm columns wide.
@@ -112,48 +112,19 @@ pub(crate) unsafe fn tile_6x64_avx2(
     }
 }
 
-impl Lanes for __m512 {
-    #[inline(always)]
-    unsafe fn load(p: *const f32) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_loadu_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn add(self, other: Self) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_add_ps(self, other) }
-    }
-    #[inline(always)]
-    unsafe fn relu(self) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_max_ps(self, _mm512_setzero_ps()) }
-    }
-    #[inline(always)]
-    unsafe fn store(self, p: *mut f32) {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_storeu_ps(p, self) }
-    }
-}
-
-impl Lanes for __m256 {
-    #[inline(always)]
-    unsafe fn load(p: *const f32) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_loadu_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn add(self, other: Self) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_add_ps(self, other) }
-    }
-    #[inline(always)]
-    unsafe fn relu(self) -> Self {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_max_ps(self, _mm256_setzero_ps()) }
-    }
-    #[inline(always)]
-    unsafe fn store(self, p: *mut f32) {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_storeu_ps(p, self) }
-    }
-}
+lanes!(
+    __m512,
+    _mm512_loadu_ps,
+    _mm512_add_ps,
+    _mm512_max_ps,
+    _mm512_setzero_ps(),
+    _mm512_storeu_ps
+);
+lanes!(
+    __m256,
+    _mm256_loadu_ps,
+    _mm256_add_ps,
+    _mm256_max_ps,
+    _mm256_setzero_ps(),
+    _mm256_storeu_ps
+);
