@@ -7,8 +7,9 @@
 //! gradient, weight gradient) wrote its output three times, and the bias was one more pass.
 //! Here the output is written by the product alone (the bias, when there is one, is its
 //! starting value), and both gradients read their transposed operands in place through
-//! strides. The forward product runs on zm-sgemm ([`packed_product`]); the gradients, and
-//! everything under `ZM_ISA=scalar`, on the `gemm` crate kernel that burn-flex runs.
+//! strides. Products at most one packed panel wide run on zm-sgemm ([`packed_product`]); the
+//! others, and everything under `ZM_ISA=scalar`, on the `gemm` crate kernel that burn-flex
+//! runs.
 
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
@@ -178,16 +179,17 @@ fn values(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().expect(ACCEPTED)
 }
 
-/// The `m × n` product `start + a·b` on zm-sgemm when both operands are dense rows (the
-/// forward product), `None` otherwise or under `ZM_ISA=scalar`.
+/// The `m × n` product `start + a·b` on zm-sgemm when it is at most one packed panel
+/// ([`zm_sgemm::NR`] columns) wide and both operands are dense rows, `None` otherwise or under
+/// `ZM_ISA=scalar`.
 ///
-/// Why: zm-sgemm's tiles reach about 1.6× the `gemm` crate's rate on ACT's training products
-/// (`zm-sgemm`'s `examples/gflops.rs`), and a narrow product (a batch-1 temporal convolution
-/// of Diffusion Policy's U-Net: its weight `[c_out, c_in·k]` as `a`, the unfolded 16-step
-/// input as `b`) reads `a`'s rows in place, so that weight streams from memory once, where the
-/// `gemm` crate packs both operands on every call. The gradients' transposed operands stay on
-/// the `gemm` crate, which reads them through strides: packing or copying them per call cost
-/// more than the faster tiles gained (ACT's train step went from 3.4 s to 4.1 s).
+/// Why: a batch-1 temporal convolution of Diffusion Policy's U-Net is such a product, its
+/// weight `[c_out, c_in·k]` as `a` (up to 84 MB) and the unfolded 16-step input as `b`.
+/// zm-sgemm reads `a`'s rows in place and packs only the narrow `b`, so the weight streams
+/// from memory once, where the `gemm` crate packs both operands on every call: 1.4–1.5× the
+/// `gemm` crate's rate on the U-Net's shapes (`zm-sgemm`'s `examples/gflops.rs`, 2 threads).
+/// On wider products the two run level (within 10 % either way), so those stay on the `gemm`
+/// crate, which also reads the gradients' transposed operands through strides.
 fn packed_product(
     (m, k, n): (usize, usize, usize),
     a: Strided,
@@ -195,7 +197,7 @@ fn packed_product(
     bias: Option<&[f32]>,
 ) -> Option<Vec<f32>> {
     let dense = a.col == 1 && b.col == 1 && b.row == n;
-    if !dense || m == 0 || n == 0 || k == 0 {
+    if !dense || m == 0 || n == 0 || n > zm_sgemm::NR || k == 0 {
         return None;
     }
     let rhs = zm_sgemm::PackedRhs::new(&b.data[..k * n], k, n)?;
