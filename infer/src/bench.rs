@@ -193,14 +193,16 @@ pub fn bench_network(
             .map(drop)
             .map_err(|e| InferError::Usage(format!("{e:?}")))
     })?;
-    // Measured after the network's runs, so its buffers do not crowd the weights out of memory.
-    let bandwidth = read_bandwidth_gb_s();
     let network_timing = Timing::of(&network_times);
     let policy = bench_policy(network, image_hw, device.clone())?;
     let (current, goal, pose) = bench_frames(image_hw);
     let predict_times = time(warmup, runs, || {
         policy.predict(&current, &goal, &pose).map(drop)
     })?;
+    // Read before the bandwidth probe, whose buffer (twice the last-level cache) would
+    // otherwise be the process's peak.
+    let peak_rss = peak_rss_mib().unwrap_or(f64::NAN);
+    let bandwidth = read_bandwidth_gb_s();
     Ok(BenchReport {
         arch,
         source,
@@ -212,7 +214,7 @@ pub fn bench_network(
         runs,
         network: network_timing,
         predict: Timing::of(&predict_times),
-        peak_rss_mib: peak_rss_mib().unwrap_or(f64::NAN),
+        peak_rss_mib: peak_rss,
         backend: backend(&device),
         deploy_path,
         memory_floor: MemoryFloor::new(streamed, bandwidth, network_timing.median_ms),
