@@ -50,12 +50,7 @@ fn main() {
             }
             let rhs = PackedRhs::new(&b, k, n).expect("a packed ISA");
             let mut c = vec![0.0; m * n];
-            gemm(&lhs, &rhs, &mut c, n, Epilogue::default());
-            let start = Instant::now();
-            for _ in 0..reps {
-                gemm(&lhs, &rhs, &mut c, n, Epilogue::default());
-            }
-            let secs = start.elapsed().as_secs_f64() / reps as f64;
+            let secs = time(reps, || gemm(&lhs, &rhs, &mut c, n, Epilogue::default()));
             let gflops = 2.0 * (m * k * n) as f64 / secs / 1e9;
             println!(
                 "{m}×{k}×{n} {isa}: {:.2} ms, {gflops:.1} GFLOP/s",
