@@ -18,6 +18,7 @@ use crate::log::{EpisodeLog, LogError};
 use crate::policy::{ChunkPolicy, Decoded, ZeroMotionPolicy};
 use crate::safety::{SafetyGuard, SafetyLimits};
 use crate::sim::{SimConfig, SimError, SimRobot};
+use crate::tracking::Tracking;
 use crate::trained_policy::TrainedPolicy;
 use crate::vrb_like::VrbLikePolicy;
 
@@ -64,6 +65,7 @@ pub struct SimEpisode {
     pub max_queries: usize,
     /// Steps executed per query; `None` executes the whole chunk, as the paper does.
     pub steps_per_query: Option<usize>,
+    pub tracking: Tracking,
     /// Skip the grasp phase: the arm starts holding the handle with a nominal grasp (the
     /// paper's post-grasp comparison "after a successful grasp").
     pub scripted_grasp: bool,
@@ -79,6 +81,7 @@ impl SimEpisode {
             selection: SelectionMode::paper(),
             max_queries: 12,
             steps_per_query: None,
+            tracking: Tracking::Compliant,
             scripted_grasp: false,
         }
     }
@@ -158,6 +161,7 @@ pub fn run_sim_episode(
         selection: episode.selection,
         max_queries: episode.max_queries,
         steps_per_query: episode.steps_per_query,
+        tracking: episode.tracking,
         release_at_end: episode.skill.releases(),
         ..ExecutorConfig::default()
     };
@@ -232,6 +236,8 @@ pub struct EvalReport {
     pub skill: String,
     pub policy: String,
     pub selection: String,
+    /// How the chunks were followed (`absolute` or `compliant`).
+    pub tracking: String,
     pub seed: u64,
     pub trials: usize,
     pub successes: usize,
@@ -372,6 +378,7 @@ fn summarize(
         } else {
             episode.selection.name().to_string()
         },
+        tracking: episode.tracking.name().to_string(),
         seed,
         trials,
         successes,

@@ -25,6 +25,8 @@ use crate::log::foxglove::Level;
 use crate::policy::ChunkPolicy;
 use crate::robot::{CameraFrame, GripperCommand, Robot, RobotError, RobotState};
 use crate::safety::{Refusal, SafetyGuard};
+pub use crate::tracking::Tracking;
+use crate::tracking::compliant_step;
 
 /// The stages a trial can fail in (the paper's breakdown).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
@@ -141,6 +143,8 @@ pub struct ExecutorConfig {
     /// go once the policy predicts no more motion (a chunk within [`STILL_TRANSLATION`] and
     /// [`STILL_ROTATION`] of the current pose), or after the last query.
     pub release_at_end: bool,
+    /// How the chunk's waypoints are followed when the held part holds the arm back.
+    pub tracking: Tracking,
 }
 
 /// A chunk that stays this close to the current pose (m, rad) says the motion is over.
@@ -159,6 +163,7 @@ impl Default for ExecutorConfig {
             max_substeps: 3,
             approach_step: 0.01,
             release_at_end: false,
+            tracking: Tracking::Compliant,
         }
     }
 }
@@ -305,6 +310,29 @@ impl<'a> Executor<'a> {
             }
         }
         Ok(Ok(()))
+    }
+
+    /// The waypoint to send for `planned` under compliant tracking (see [`Tracking`]),
+    /// logging a give-way.
+    fn compliant_target(
+        &mut self,
+        planned: &Pose,
+        (previous_planned, previous_sent): (Pose, Pose),
+    ) -> Result<Pose, ExecError> {
+        let state = self.robot.state()?;
+        let next = compliant_step(planned, &previous_planned, &previous_sent, &state.t_b_tcp);
+        if let Some((miss, turn)) = next.held_back {
+            self.log.event(
+                state.time_ns,
+                Level::Info,
+                &format!(
+                    "compliant: held back {:.1} mm, {:.3} rad from the waypoint; the chunk goes on from here",
+                    1e3 * miss,
+                    turn
+                ),
+            );
+        }
+        Ok(next.target)
     }
 
     /// Moves in a straight line in steps the guard accepts.
@@ -477,8 +505,15 @@ impl<'a> Executor<'a> {
                 return self.release();
             }
             let n = self.config.steps_per_query.unwrap_or(chunk.len());
+            // The last predicted waypoint and where it was sent (base frame).
+            let mut previous = (state.t_b_tcp, state.t_b_tcp);
             for predicted in chunk.iter().take(n) {
-                let target = self.retarget.tcp_target(predicted);
+                let planned = self.retarget.tcp_target(predicted);
+                let target = match self.config.tracking {
+                    Tracking::Absolute => planned,
+                    Tracking::Compliant => self.compliant_target(&planned, previous)?,
+                };
+                previous = (planned, target);
                 if let Err(stop) = self.waypoint_to(&target)? {
                     return Ok(Err(stop));
                 }

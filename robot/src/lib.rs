@@ -30,6 +30,7 @@ pub mod policy;
 pub mod robot;
 pub mod safety;
 pub mod sim;
+pub mod tracking;
 pub mod trained_policy;
 pub mod vrb_like;
 

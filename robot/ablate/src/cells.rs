@@ -6,6 +6,7 @@ use zm_core::action::ActionRepr;
 use zm_train::Arch;
 
 use zm_robot::grasp::SelectionMode;
+use zm_robot::tracking::Tracking;
 
 /// One curation of a skill's synthetic video.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -141,6 +142,8 @@ pub struct EvalCell {
     pub selection: SelectionMode,
     /// Steps executed per query (`None`: the whole chunk, as the paper does).
     pub steps_per_query: Option<usize>,
+    /// How chunks are followed where a held part holds the arm back.
+    pub tracking: Tracking,
 }
 
 impl EvalCell {
@@ -170,6 +173,7 @@ fn post_grasp(group: Group, name: &'static str, policy: RowPolicy) -> EvalCell {
         scripted_grasp: true,
         selection: SelectionMode::paper(),
         steps_per_query: None,
+        tracking: Tracking::Compliant,
     }
 }
 
@@ -190,6 +194,7 @@ pub fn eval_cells() -> Vec<EvalCell> {
         scripted_grasp: false,
         selection,
         steps_per_query: None,
+        tracking: Tracking::Compliant,
     };
     vec![
         post_grasp(Group::PostGrasp, "ours (SfM, relT+relO)", act(OURS)),
@@ -204,6 +209,14 @@ pub fn eval_cells() -> Vec<EvalCell> {
             ..post_grasp(
                 Group::PostGrasp,
                 "ours, re-querying every 3 steps",
+                act(OURS),
+            )
+        },
+        EvalCell {
+            tracking: Tracking::Absolute,
+            ..post_grasp(
+                Group::PostGrasp,
+                "ours, absolute tracking (no give-way)",
                 act(OURS),
             )
         },
@@ -241,6 +254,16 @@ pub fn eval_cells() -> Vec<EvalCell> {
             scripted_grasp: false,
             selection: SelectionMode::paper(),
             steps_per_query: None,
+            tracking: Tracking::Compliant,
+        },
+        EvalCell {
+            group: Group::WholeSystem,
+            name: "ZeroMimic pipeline, absolute tracking (no give-way)",
+            policy: RowPolicy::Trained(OURS_ACT),
+            scripted_grasp: false,
+            selection: SelectionMode::paper(),
+            steps_per_query: None,
+            tracking: Tracking::Absolute,
         },
         EvalCell {
             group: Group::WholeSystem,
@@ -249,6 +272,7 @@ pub fn eval_cells() -> Vec<EvalCell> {
             scripted_grasp: false,
             selection: SelectionMode::paper(),
             steps_per_query: Some(REQUERY_STEPS),
+            tracking: Tracking::Compliant,
         },
     ]
 }

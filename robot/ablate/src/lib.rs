@@ -48,6 +48,8 @@ pub enum AblateError {
     },
     #[error("writing the report: {0}")]
     Report(String),
+    #[error("naming the source commit: {0}")]
+    Git(String),
     #[error("{} holds a table made with other settings ({what}); use another --out or delete it", dir.display())]
     OtherRecipe { what: String, dir: PathBuf },
 }
@@ -204,6 +206,7 @@ fn evaluate_skill(
                 selection: cell.selection,
                 scripted_grasp: cell.scripted_grasp,
                 steps_per_query: cell.steps_per_query,
+                tracking: cell.tracking,
                 max_queries: cell
                     .steps_per_query
                     .map_or(MAX_QUERIES, |k| MAX_QUERIES * DEFAULT_CHUNK / k.max(1)),

@@ -9,6 +9,7 @@ use zm_core::action::ActionRepr;
 use zm_infer::LoadOptions;
 use zm_robot::eval::PolicyChoice;
 use zm_robot::grasp::SelectionMode;
+use zm_robot::tracking::Tracking;
 use zm_robot::trained_policy::TrainedPolicy;
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -74,6 +75,11 @@ pub struct Common {
     /// whole chunk, as the paper does).
     #[arg(long)]
     pub steps_per_query: Option<usize>,
+    /// How the chunk is followed when a held part holds the arm back: compliant (the rest of
+    /// the chunk's steps are taken from where the arm is, as an impedance-controlled arm gives
+    /// way) or absolute (every waypoint as predicted, however far behind the arm was held).
+    #[arg(long, value_enum, default_value = "compliant")]
+    pub tracking: Tracking,
     /// Simulated camera size, WIDTHxHEIGHT.
     #[arg(long, default_value = "456x256")]
     pub image_size: String,

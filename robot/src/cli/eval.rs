@@ -48,6 +48,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         selection: common.selection.mode(),
         max_queries: common.max_queries,
         steps_per_query: common.steps_per_query,
+        tracking: common.tracking,
         scripted_grasp: common.scripted_grasp,
         ..SimEpisode::new(skill_from_task(&skill)?, policy)
     };
@@ -59,10 +60,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
         out(&serde_json::to_string_pretty(&report)?)?;
     } else {
         out(&format!(
-            "{} with the {} policy ({}): {}/{} = {:.0} % (95 % CI {:.0}–{:.0} %)",
+            "{} with the {} policy ({}, {} tracking): {}/{} = {:.0} % (95 % CI {:.0}–{:.0} %)",
             report.skill,
             report.policy,
             report.selection,
+            report.tracking,
             report.successes,
             report.trials,
             100.0 * report.success_rate,

@@ -95,6 +95,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 selection: common.selection.mode(),
                 max_queries: common.max_queries,
                 steps_per_query: common.steps_per_query,
+                tracking: common.tracking,
                 scripted_grasp: common.scripted_grasp,
                 ..SimEpisode::new(skill, policy_choice(&common)?)
             };
@@ -211,6 +212,7 @@ fn run_bridge(
             selection: common.selection.mode(),
             max_queries: common.max_queries,
             steps_per_query: common.steps_per_query,
+            tracking: common.tracking,
             release_at_end: skill_from_task(task).is_ok_and(|s| s.releases()),
             ..ExecutorConfig::default()
         },

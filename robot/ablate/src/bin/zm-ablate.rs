@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
-use zm_ablate::report::{markdown, update_readme};
+use zm_ablate::report::{markdown, source_commit, update_readme};
 use zm_ablate::{AblateOptions, run_ablation};
 use zm_robot::sim::skill_from_task;
 
@@ -83,6 +83,16 @@ fn run(cli: Cli) -> Result<()> {
     if let Some(e) = cli.epochs {
         options.budget.epochs = e;
     }
+    // The commit is read before the run, so a change made while it runs cannot be credited.
+    let commit = match &cli.readme {
+        Some(readme) => Some(source_commit(
+            readme
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(std::path::Path::new(".")),
+        )?),
+        None => None,
+    };
     let results = run_ablation(&options)?;
     let md = options.out.join("results.md");
     if let Some(readme) = cli.readme {
@@ -102,7 +112,12 @@ fn run(cli: Cli) -> Result<()> {
             regenerate.push_str(" --quick");
         }
         regenerate.push_str(&format!(" --readme {}", readme.display()));
-        update_readme(&readme, &results, &regenerate)?;
+        update_readme(
+            &readme,
+            &results,
+            &regenerate,
+            commit.as_deref().unwrap_or_default(),
+        )?;
     }
     let mut stdout = std::io::stdout().lock();
     writeln!(stdout, "{}", markdown(&results))?;
