@@ -54,6 +54,15 @@ impl PolicyChoice {
     }
 }
 
+/// The robot camera of `zm-robot run|eval` and the ablation table: 1280×720, the HD720 mode of
+/// the paper's Franka camera (a Zed 2) and the depth resolution of its WidowX camera (a
+/// RealSense D435). The grasp cloud is the depth image itself, so a handle seen nearly edge-on
+/// needs these pixels; the policy sees the frame resized to its own input size either way.
+pub const PAPER_CAMERA: [u32; 2] = [1280, 720];
+
+/// A small camera for tests: the EPIC frame size, a ninth of the pixels of [`PAPER_CAMERA`].
+pub const TEST_CAMERA: [u32; 2] = [456, 256];
+
 /// Settings of one simulated episode.
 #[derive(Debug, Clone)]
 pub struct SimEpisode {
@@ -72,11 +81,12 @@ pub struct SimEpisode {
 }
 
 impl SimEpisode {
+    /// With the small [`TEST_CAMERA`]; the command line and the table use [`PAPER_CAMERA`].
     pub fn new(skill: SynthSkill, policy: PolicyChoice) -> Self {
         Self {
             skill,
             arm: ArmModel::franka_panda(),
-            image_size: [456, 256],
+            image_size: TEST_CAMERA,
             policy,
             selection: SelectionMode::paper(),
             max_queries: 12,

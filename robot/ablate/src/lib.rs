@@ -26,7 +26,9 @@ use cells::{EvalCell, RowPolicy, TrainCell, eval_cells, train_cells};
 use data::{VideoSpec, ensure_datasets};
 use report::{CellResult, Results};
 use train::{TrainBudget, TrainedCell, ensure_trained};
-use zm_robot::eval::{EvalReport, PolicyChoice, SimEpisode, evaluate, wilson_interval};
+use zm_robot::eval::{
+    EvalReport, PAPER_CAMERA, PolicyChoice, SimEpisode, TEST_CAMERA, evaluate, wilson_interval,
+};
 use zm_robot::trained_policy::TrainedPolicy;
 
 /// Policy queries per episode when whole chunks execute (120 steps); a row that executes fewer
@@ -65,9 +67,16 @@ pub struct AblateOptions {
     pub clips: usize,
     /// `(width, height)` of the training frames.
     pub image_size: (u32, u32),
+    /// The sim camera's `[width, height]` in the trials.
+    #[serde(default = "paper_camera")]
+    pub camera: [u32; 2],
     pub budget: TrainBudget,
     /// The CI smoke version: checks that the pipeline runs, not the numbers.
     pub quick: bool,
+}
+
+fn paper_camera() -> [u32; 2] {
+    PAPER_CAMERA
 }
 
 impl AblateOptions {
@@ -80,6 +89,7 @@ impl AblateOptions {
             out,
             clips: 40,
             image_size: (128, 72),
+            camera: PAPER_CAMERA,
             budget: TrainBudget::default_table(),
             quick: false,
         }
@@ -91,6 +101,7 @@ impl AblateOptions {
             trials: 2,
             clips: 6,
             image_size: (64, 36),
+            camera: TEST_CAMERA,
             budget: TrainBudget::quick(),
             quick: true,
             ..Self::full(skills, seed, out)
@@ -207,6 +218,7 @@ fn evaluate_skill(
                 scripted_grasp: cell.scripted_grasp,
                 steps_per_query: cell.steps_per_query,
                 tracking: cell.tracking,
+                image_size: options.camera,
                 max_queries: cell
                     .steps_per_query
                     .map_or(MAX_QUERIES, |k| MAX_QUERIES * DEFAULT_CHUNK / k.max(1)),
@@ -220,7 +232,12 @@ fn evaluate_skill(
             Ok((cell, episode, command))
         })
         .collect::<Result<_, AblateError>>()?;
-    let cache = root.join("eval").join(spec.skill.name());
+    // Rows evaluated with another camera are other measurements: each camera has its cache.
+    let [w, h] = options.camera;
+    let cache = root
+        .join("eval")
+        .join(format!("{w}x{h}"))
+        .join(spec.skill.name());
     std::fs::create_dir_all(&cache).map_err(|e| AblateError::Io {
         path: cache.clone(),
         source: e,

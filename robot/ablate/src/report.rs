@@ -95,6 +95,10 @@ pub fn eval_command(
         options.trials,
         options.seed
     );
+    if options.camera != zm_robot::eval::PAPER_CAMERA {
+        let [w, h] = options.camera;
+        c.push_str(&format!(" --image-size {w}x{h}"));
+    }
     match (cell.policy, checkpoint) {
         (RowPolicy::Trained(_), Some(dir)) => c.push_str(&format!(" --checkpoint {dir}")),
         (RowPolicy::VrbLike(_), Some(dir)) => {
@@ -144,8 +148,8 @@ pub fn markdown(results: &Results) -> String {
     let skills: Vec<&str> = o.skills.iter().map(|s| s.name()).collect();
     let mut md = String::new();
     md.push_str(&format!(
-        "Sim ablations{}: {} trials per cell, seed {}, {} synthetic clips per skill at {}×{}, \
-         policies trained {} epoch(s) with the small preset. Compute on this machine: {:.1} min of \
+        "Sim ablations{}: {} trials per cell, seed {}, sim camera {}×{}, {} synthetic clips per \
+         skill at {}×{}, policies trained {} epoch(s) with the small preset. Compute on this machine: {:.1} min of \
          training (policies one after another) and {:.1} min of trials (summed over rows, which \
          run in parallel). Wall time and memory of a run from scratch: `docs/ABLATIONS.md`.\n\n",
         if o.quick {
@@ -155,6 +159,8 @@ pub fn markdown(results: &Results) -> String {
         },
         o.trials,
         o.seed,
+        o.camera[0],
+        o.camera[1],
         o.clips,
         o.image_size.0,
         o.image_size.1,

@@ -80,8 +80,9 @@ pub struct Common {
     /// way) or absolute (every waypoint as predicted, however far behind the arm was held).
     #[arg(long, value_enum, default_value = "compliant")]
     pub tracking: Tracking,
-    /// Simulated camera size, WIDTHxHEIGHT.
-    #[arg(long, default_value = "456x256")]
+    /// Simulated camera size, WIDTHxHEIGHT (default: 1280x720, the HD mode of the paper's
+    /// Zed 2 and RealSense D435; 456x256, the EPIC frame size, is 4× cheaper).
+    #[arg(long, default_value = "1280x720")]
     pub image_size: String,
 }
 
