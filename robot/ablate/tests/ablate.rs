@@ -6,6 +6,17 @@ use std::process::Command;
 use zm_ablate::cells::eval_cells;
 use zm_ablate::report::source_commit;
 
+/// Runs `command`, which must succeed (its stderr is the failure message); its stdout.
+fn stdout_of(command: &mut Command) -> String {
+    let output = command.output().unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).unwrap()
+}
+
 #[test]
 fn quick_ablation_writes_the_table_and_a_rerun_reuses_it() {
     let dir = tempfile::tempdir().unwrap();
@@ -18,19 +29,13 @@ fn quick_ablation_writes_the_table_and_a_rerun_reuses_it() {
     .unwrap();
     let exe = env!("CARGO_BIN_EXE_zm-ablate");
     let run = || {
-        let output = Command::new(exe)
-            .args(["--quick", "--skills", "slide_opening", "--out"])
-            .arg(&out)
-            .arg("--readme")
-            .arg(&readme)
-            .output()
-            .unwrap();
-        assert!(
-            output.status.success(),
-            "{}",
-            String::from_utf8_lossy(&output.stderr)
-        );
-        String::from_utf8(output.stdout).unwrap()
+        stdout_of(
+            Command::new(exe)
+                .args(["--quick", "--skills", "slide_opening", "--out"])
+                .arg(&out)
+                .arg("--readme")
+                .arg(&readme),
+        )
     };
     let first = run();
     let results: serde_json::Value =
@@ -102,26 +107,22 @@ fn quick_ablation_writes_the_table_and_a_rerun_reuses_it() {
 fn the_results_name_the_commit_they_were_made_from() {
     let dir = tempfile::tempdir().unwrap();
     let git = |args: &[&str]| {
-        let out = Command::new("git")
-            .arg("-C")
-            .arg(dir.path())
-            .args([
-                "-c",
-                "user.name=t",
-                "-c",
-                "user.email=t@t",
-                "-c",
-                "commit.gpgsign=false",
-            ])
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8(out.stdout).unwrap().trim().to_string()
+        stdout_of(
+            Command::new("git")
+                .arg("-C")
+                .arg(dir.path())
+                .args([
+                    "-c",
+                    "user.name=t",
+                    "-c",
+                    "user.email=t@t",
+                    "-c",
+                    "commit.gpgsign=false",
+                ])
+                .args(args),
+        )
+        .trim()
+        .to_string()
     };
     git(&["init", "-q"]);
     std::fs::write(dir.path().join("main.rs"), "fn main() {}\n").unwrap();
