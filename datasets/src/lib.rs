@@ -10,3 +10,4 @@ pub mod hands;
 pub mod lerobot;
 pub mod synth;
 pub mod taxonomy;
+pub mod video;

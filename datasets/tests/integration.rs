@@ -8,6 +8,7 @@ mod fuzz_formats;
 mod fuzz_hands;
 mod fuzz_lerobot;
 mod lerobot_format;
+mod lerobot_video;
 mod synth_curate;
 mod taxonomy_epic_rows;
 

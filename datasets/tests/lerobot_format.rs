@@ -11,11 +11,30 @@ use zm_datasets::format::{ClipInfo, DatasetReader, DatasetSpec, DatasetWriter, S
 use zm_datasets::lerobot::{self, INFO_FILE, VideoMode};
 use zm_datasets::taxonomy::Skill;
 
-const CHUNK: usize = 5;
-const SIZE: (u32, u32) = (48, 32);
+pub(crate) const CHUNK: usize = 5;
+pub(crate) const SIZE: (u32, u32) = (48, 32);
 
-/// A curated dataset of `clips` clips with varied images, laid out as `zm-data curate` does.
+/// A curated dataset's image `seed`: `seed` selects the picture.
+pub(crate) type Picture = fn(u32) -> RgbImage;
+
+/// Pictures that vary pixel to pixel: every byte of the round trip shows.
+pub(crate) fn noise(seed: u32) -> RgbImage {
+    RgbImage::from_fn(SIZE.0, SIZE.1, |x, y| {
+        let v = x
+            .wrapping_mul(31)
+            .wrapping_add(y * 17)
+            .wrapping_add(seed * 101);
+        image::Rgb([(v % 251) as u8, (v * 7 % 253) as u8, (x * 5 + seed) as u8])
+    })
+}
+
+/// A curated dataset of `clips` clips with `noise` images, laid out as `zm-data curate` does.
 fn curated(dir: &Path, clips: usize) {
+    curated_with(dir, clips, noise)
+}
+
+/// A curated dataset of `clips` clips whose images come from `picture`.
+pub(crate) fn curated_with(dir: &Path, clips: usize, picture: Picture) {
     let spec = DatasetSpec {
         skill: Skill::Pouring,
         action_repr: ActionRepr::RelTRelO,
@@ -27,15 +46,6 @@ fn curated(dir: &Path, clips: usize) {
     };
     let mut w = DatasetWriter::create(dir, spec, false).unwrap();
     let root = w.root().to_path_buf();
-    let picture = |seed: u32| {
-        RgbImage::from_fn(SIZE.0, SIZE.1, |x, y| {
-            let v = x
-                .wrapping_mul(31)
-                .wrapping_add(y * 17)
-                .wrapping_add(seed * 101);
-            image::Rgb([(v % 251) as u8, (v * 7 % 253) as u8, (x * 5 + seed) as u8])
-        })
-    };
     for c in 0..clips {
         let id = format!("P01_{c:03}_{c}");
         let goal = format!("goals/{id}.jpg");
@@ -77,7 +87,7 @@ fn curated(dir: &Path, clips: usize) {
     w.finish().unwrap();
 }
 
-fn exported(tmp: &Path, clips: usize) -> (PathBuf, PathBuf) {
+pub(crate) fn exported(tmp: &Path, clips: usize) -> (PathBuf, PathBuf) {
     let (src, out) = (tmp.join("curated"), tmp.join("lerobot"));
     curated(&src, clips);
     lerobot::export(&src, &out, VideoMode::None, false, &|_, _| {}).unwrap();
@@ -132,30 +142,56 @@ fn export_then_import_gives_the_same_samples_and_images() {
 #[test]
 fn lerobot_loads_the_export_and_trains_act_on_it() {
     let test = "lerobot_loads_the_export_and_trains_act_on_it";
-    let Some(python) = zm_test_support::ref_venv::python_or_skip(
-        test,
-        "lerobot.datasets.lerobot_dataset, lerobot.policies.act.modeling_act",
-    ) else {
-        return;
-    };
     let tmp = tempfile::tempdir().unwrap();
     let (src, out) = exported(tmp.path(), 3);
-    let reader = DatasetReader::open(&src).unwrap();
+    // Two JPEG decoders (PIL's libjpeg and the image crate's) may round a pixel differently.
+    let tolerance = (1.0 / 255.0, 8.0 / 255.0);
+    if let Some(v) = lerobot_check(test, "", &src, &out, tolerance) {
+        assert_eq!(v["length"], 3 + 4 + 5);
+    }
+}
+
+/// Runs `check_export.py` (LeRobot's loader and an ACT step) on the export `out` of `src` in the
+/// peer venv, with `tolerance` (mean, 99th percentile) on a few frames' pixel errors in [0, 1];
+/// `None` when the venv is absent (the skip is recorded). `modules` names imports it needs
+/// beyond LeRobot's.
+pub(crate) fn lerobot_check(
+    test: &str,
+    modules: &str,
+    src: &Path,
+    out: &Path,
+    tolerance: (f64, f64),
+) -> Option<serde_json::Value> {
+    let needs =
+        format!("lerobot.datasets.lerobot_dataset, lerobot.policies.act.modeling_act{modules}");
+    let python = zm_test_support::ref_venv::python_or_skip(test, &needs)?;
+    let reader = DatasetReader::open(src).unwrap();
     let first = reader.get(0).unwrap();
-    let pixels = image::open(&first.image_path).unwrap().to_rgb8().into_raw();
+    // The first frame, the last episode's first and the very last: each episode's place in
+    // the data (and in a video file) shows.
+    let last_clip = reader.manifest().clips.last().unwrap().samples;
+    let images: Vec<serde_json::Value> = [0, reader.len() - last_clip, reader.len() - 1]
+        .into_iter()
+        .map(|i| {
+            let path = reader.get(i).unwrap().image_path;
+            let pixels = image::open(&path).unwrap().to_rgb8().into_raw();
+            serde_json::json!({"index": i, "pixels": pixels})
+        })
+        .collect();
     let expected = serde_json::json!({
-        "frames": reader.len(), "episodes": 3, "chunk": CHUNK,
+        "frames": reader.len(), "episodes": reader.manifest().clips.len(), "chunk": CHUNK,
         "state": first.row.state, "action": first.row.action, "action_is_pad": first.row.action_is_pad,
-        "image": pixels,
+        "images": images, "image_tolerance": [tolerance.0, tolerance.1],
     });
-    let expected_path = tmp.path().join("expected.json");
+    let dir = out.parent().unwrap();
+    let expected_path = dir.join("expected.json");
     std::fs::write(&expected_path, expected.to_string()).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/lerobot/check_export.py");
     let run = std::process::Command::new(python)
         .arg(&script)
-        .arg(&out)
+        .arg(out)
         .arg(&expected_path)
-        .env("HF_DATASETS_CACHE", tmp.path().join("hf-cache"))
+        .env("HF_DATASETS_CACHE", dir.join("hf-cache"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);
@@ -165,25 +201,26 @@ fn lerobot_loads_the_export_and_trains_act_on_it() {
         .find(|l| l.starts_with('{'))
         .unwrap_or("");
     // The figure line CI repeats: length, keys, the ACT step's loss.
-    zm_test_support::figure(&format!("lerobot_check: {report}"));
+    zm_test_support::figure(&format!("{test}: {report}"));
     assert!(
         run.status.success(),
         "LeRobot's check failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&run.stderr)
     );
     let v: serde_json::Value = serde_json::from_str(report).unwrap();
-    assert_eq!(v["length"], 3 + 4 + 5);
+    assert_eq!(v["length"], reader.len());
     assert!(v["act_train_step_loss"].as_f64().unwrap().is_finite());
+    Some(v)
 }
 
-fn edit_info(out: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+pub(crate) fn edit_info(out: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
     let path = out.join(INFO_FILE);
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     edit(&mut v);
     std::fs::write(&path, v.to_string()).unwrap();
 }
 
-fn import_error(out: &Path, tmp: &Path) -> String {
+pub(crate) fn import_error(out: &Path, tmp: &Path) -> String {
     let err = lerobot::import(out, &tmp.join("refused"), false, &|_, _| {}).unwrap_err();
     let left: Vec<_> = std::fs::read_dir(tmp)
         .unwrap()
@@ -266,7 +303,7 @@ fn export_refuses_to_replace_without_force() {
     lerobot::export(&src, &out, VideoMode::None, true, &|_, _| {}).unwrap();
 }
 
-fn copy_dir(from: &Path, to: &Path) {
+pub(crate) fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for entry in std::fs::read_dir(from).unwrap() {
         let p = entry.unwrap().path();

@@ -62,6 +62,8 @@ pub enum DatasetError {
     OutOfRange { path: PathBuf, index: u64, len: u64 },
     #[error("{}: cannot decode image: {message}", path.display())]
     Image { path: PathBuf, message: String },
+    #[error("{}: video: {message}", path.display())]
+    Video { path: PathBuf, message: String },
 }
 
 impl DatasetError {
@@ -69,6 +71,13 @@ impl DatasetError {
         DatasetError::Io {
             path: path.to_path_buf(),
             source,
+        }
+    }
+
+    pub(crate) fn video(path: &Path, e: impl ToString) -> Self {
+        DatasetError::Video {
+            path: path.to_path_buf(),
+            message: e.to_string(),
         }
     }
 

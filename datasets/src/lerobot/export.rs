@@ -1,5 +1,5 @@
 //! A curated dataset written as a LeRobot v3.0 dataset: one episode per clip, the narration as
-//! its task, the images inside the parquet.
+//! its task, the images inside the parquet or the current image as mp4 video.
 //!
 //! The export is built in a sibling directory and renamed into place when complete.
 
@@ -18,18 +18,35 @@ use rayon::prelude::*;
 use super::features::{self, Frame};
 use super::info::{
     CHUNKS_SIZE, CODEBASE_VERSION, DATA_FILE_MB, DATA_PATH, Info, VIDEO_FILE_MB, ZeromimicInfo,
-    file_path,
+    file_path, video_info,
 };
 use super::stats::{self, ImageStats};
 use super::tables::{self, EpisodeRow};
+use super::videos::{VIDEO_PATH, VideoFiles};
 use super::{INFO_FILE, STATS_FILE};
 use crate::format::{DatasetError, DatasetReader, Manifest, REPORT_FILE, SampleRow};
+use crate::video::Codec;
 
 /// How the images are stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum VideoMode {
     /// As `image` features: the frames' JPEG bytes inside the parquet.
     None,
+    /// The current image as H.264 mp4 video (OpenH264, Constrained Baseline): plays anywhere.
+    H264,
+    /// The current image as AV1 mp4 video (rav1e): LeRobot's default codec.
+    Av1,
+}
+
+impl VideoMode {
+    /// The codec of the current-image video, if it is one.
+    pub fn codec(self) -> Option<Codec> {
+        match self {
+            VideoMode::None => None,
+            VideoMode::H264 => Some(Codec::H264),
+            VideoMode::Av1 => Some(Codec::Av1),
+        }
+    }
 }
 
 /// What an export wrote.
@@ -60,7 +77,6 @@ pub fn export(
     overwrite: bool,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<ExportSummary, DatasetError> {
-    let VideoMode::None = video;
     let started = Instant::now();
     if out.exists() && !overwrite {
         return Err(DatasetError::Exists {
@@ -69,7 +85,7 @@ pub fn export(
     }
     let reader = DatasetReader::open(dataset)?;
     let staging = crate::format::staging_dir(out)?;
-    match write_all(&reader, &staging, progress) {
+    match write_all(&reader, &staging, video.codec(), progress) {
         Ok((episodes, frames, tasks, fps)) => {
             let files = super::file_sizes(&staging)?;
             zm_core::atomic::replace_dir(&staging, out).map_err(|e| DatasetError::io(out, e))?;
@@ -91,10 +107,12 @@ pub fn export(
     }
 }
 
-/// Writes the whole export into `staging`; returns (episodes, frames, tasks, fps).
+/// Writes the whole export into `staging`, the current image as `video` when given; returns
+/// (episodes, frames, tasks, fps).
 fn write_all(
     reader: &DatasetReader,
     staging: &Path,
+    video: Option<Codec>,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(u64, u64, u64, u32), DatasetError> {
     let dataset = reader.root();
@@ -104,7 +122,9 @@ fn write_all(
     let fps = (source_fps.round() as u32).max(1);
 
     let (tasks, clip_task) = tasks(&manifest);
-    let mut writer = DataFiles::new(staging, manifest.chunk)?;
+    let size = (manifest.image_width, manifest.image_height);
+    let mut writer = DataFiles::new(staging, manifest.chunk, video.is_none())?;
+    let mut videos = video.map(|codec| VideoFiles::new(staging, codec, size, fps));
     let mut episodes = Vec::with_capacity(manifest.clips.len());
     let mut image_stats = (ImageStats::default(), ImageStats::default());
     let mut index = 0i64;
@@ -117,7 +137,7 @@ fn write_all(
         let goal =
             Arc::new(std::fs::read(&goal_path).map_err(|err| DatasetError::io(&goal_path, err))?);
         let task_index = clip_task[e] as i64;
-        let frames: Vec<Frame> = clip_rows
+        let mut frames: Vec<Frame> = clip_rows
             .par_iter()
             .enumerate()
             .map(|(i, row)| {
@@ -136,19 +156,29 @@ fn write_all(
                 ))
             })
             .collect::<Result<_, DatasetError>>()?;
-        let current = frames
+        let decoded: Vec<image::RgbImage> = frames
             .par_iter()
-            .try_fold(ImageStats::default, |mut s, f| {
-                s.push(
-                    &decode(
-                        &dataset.join(&clip_rows[f.frame_index as usize].image),
-                        &f.image,
-                    )?,
-                    1,
-                );
-                Ok::<_, DatasetError>(s)
+            .zip(clip_rows)
+            .map(|(f, row)| decode(&dataset.join(&row.image), &f.image))
+            .collect::<Result<_, _>>()?;
+        let current = decoded
+            .par_iter()
+            .fold(ImageStats::default, |mut s, image| {
+                s.push(image, 1);
+                s
             })
-            .try_reduce(ImageStats::default, |a, b| Ok(a.merge(b)))?;
+            .reduce(ImageStats::default, ImageStats::merge);
+        let video_span = match &mut videos {
+            Some(videos) => {
+                let span = videos.write_episode(&decoded)?;
+                // The frames are in the video now; the data rows carry no copy.
+                for f in &mut frames {
+                    f.image = Arc::default();
+                }
+                Some(span)
+            }
+            None => None,
+        };
         image_stats.0 = std::mem::take(&mut image_stats.0).merge(current);
         image_stats
             .1
@@ -162,11 +192,15 @@ fn write_all(
             data_file,
             from_index: index,
             to_index: index + frames.len() as i64,
+            video: video_span,
         });
         index += frames.len() as i64;
         progress(e as u64 + 1, manifest.clips.len() as u64);
     }
     writer.close()?;
+    if let Some(videos) = &mut videos {
+        videos.close()?;
+    }
     tables::write_episodes(staging, &episodes)?;
     tables::write_tasks(staging, &tasks)?;
 
@@ -184,10 +218,11 @@ fn write_all(
         fps,
         splits: BTreeMap::from([("train".into(), format!("0:{}", episodes.len()))]),
         data_path: DATA_PATH.into(),
-        video_path: None,
+        video_path: video.map(|_| VIDEO_PATH.into()),
         features: features::info_features(
             manifest.chunk,
-            (manifest.image_width, manifest.image_height),
+            size,
+            video.map(|codec| video_info(codec, size, fps)),
         ),
         zeromimic: Some(ZeromimicInfo {
             skill: manifest.skill,
@@ -382,11 +417,11 @@ struct DataFiles {
 }
 
 impl DataFiles {
-    fn new(root: &Path, chunk: usize) -> Result<Self, DatasetError> {
+    fn new(root: &Path, chunk: usize, image_column: bool) -> Result<Self, DatasetError> {
         Ok(Self {
             root: root.to_path_buf(),
             chunk,
-            schema: Arc::new(features::data_schema(chunk)),
+            schema: Arc::new(features::data_schema(chunk, image_column)),
             open: None,
             file_index: 0,
         })

@@ -46,15 +46,24 @@ pub fn expected(chunk: usize) -> Vec<(&'static str, Feature)> {
     ]
 }
 
-/// The features as `info.json` lists them, images at `size`.
-pub fn info_features(chunk: usize, size: (u32, u32)) -> BTreeMap<String, Feature> {
+/// The features as `info.json` lists them, images at `size`; the current image as video when
+/// `video` gives its stream's `info` block.
+pub fn info_features(
+    chunk: usize,
+    size: (u32, u32),
+    video: Option<serde_json::Value>,
+) -> BTreeMap<String, Feature> {
     expected(chunk)
         .into_iter()
         .map(|(name, f)| {
-            let f = if f.dtype == "image" {
-                Feature::image(size.0, size.1)
-            } else {
-                f
+            let f = match (f.dtype.as_str(), name, &video) {
+                ("image", IMAGE, Some(info)) => Feature {
+                    dtype: "video".into(),
+                    info: Some(info.clone()),
+                    ..Feature::image(size.0, size.1)
+                },
+                ("image", _, _) => Feature::image(size.0, size.1),
+                _ => f,
             };
             (name.to_string(), f)
         })
@@ -93,8 +102,8 @@ fn image_fields() -> Fields {
 }
 
 /// The data file schema, with the Hugging Face features in its metadata so `datasets` restores
-/// the `Array2D` and `Image` types.
-pub fn data_schema(chunk: usize) -> Schema {
+/// the `Array2D` and `Image` types. A current image stored as video has no column.
+pub fn data_schema(chunk: usize, image_column: bool) -> Schema {
     let array2d = BTreeMap::from([
         (
             "ARROW:extension:name".to_string(),
@@ -137,7 +146,11 @@ pub fn data_schema(chunk: usize) -> Schema {
     ];
     let value = |dtype: &str| serde_json::json!({"dtype": dtype, "_type": "Value"});
     let list = |dtype: &str, n: usize| serde_json::json!({"feature": value(dtype), "length": n, "_type": "List"});
-    let hf = serde_json::json!({"info": {"features": {
+    let fields: Vec<Field> = fields
+        .into_iter()
+        .filter(|f| image_column || f.name() != IMAGE)
+        .collect();
+    let mut hf = serde_json::json!({"info": {"features": {
         STATE: list("float32", 6),
         IMAGE: {"_type": "Image"},
         GOAL: {"_type": "Image"},
@@ -150,6 +163,12 @@ pub fn data_schema(chunk: usize) -> Schema {
         INDEX: value("int64"),
         TASK_INDEX: value("int64"),
     }}});
+    if !image_column {
+        hf["info"]["features"]
+            .as_object_mut()
+            .expect("built as an object above")
+            .remove(IMAGE);
+    }
     Schema::new(fields).with_metadata(std::collections::HashMap::from([(
         "huggingface".to_string(),
         hf.to_string(),
@@ -195,7 +214,7 @@ pub fn to_batch(
     let ints = |get: fn(&Frame) -> i64| {
         Arc::new(Int64Array::from_iter_values(frames.iter().map(get))) as ArrayRef
     };
-    let columns: Vec<ArrayRef> = vec![
+    let mut columns: Vec<ArrayRef> = vec![
         Arc::new(state.finish()),
         images(&|f| f.image.as_slice(), &|f| f.image_name.as_str()),
         images(&|f| f.goal.as_slice(), &|f| f.goal_name.as_str()),
@@ -210,19 +229,33 @@ pub fn to_batch(
         ints(|f| f.index),
         ints(|f| f.task_index),
     ];
+    if schema.column_with_name(IMAGE).is_none() {
+        columns.remove(1);
+    }
     RecordBatch::try_new(schema.clone(), columns)
 }
 
 /// Reads the rows of one record batch. Lists may come as fixed-size or variable lists at any
 /// depth (other writers differ); each row must hold exactly its feature's number of values.
-pub fn from_batch(batch: &RecordBatch, chunk: usize, out: &mut Vec<Frame>) -> Result<(), String> {
+/// Without `image_column` (the current image is video) each frame's image is left empty.
+pub fn from_batch(
+    batch: &RecordBatch,
+    chunk: usize,
+    image_column: bool,
+    out: &mut Vec<Frame>,
+) -> Result<(), String> {
     let col = |name: &str| {
         batch
             .column_by_name(name)
             .ok_or_else(|| format!("missing column '{name}'"))
     };
     let (state, action, pad) = (col(STATE)?, col(ACTION)?, col(ACTION_IS_PAD)?);
-    let (image, goal) = (col(IMAGE)?, col(GOAL)?);
+    let image = if image_column {
+        Some(col(IMAGE)?)
+    } else {
+        None
+    };
+    let goal = col(GOAL)?;
     let ints: Vec<&Int64Array> = [SOURCE_FRAME, FRAME_INDEX, EPISODE_INDEX, INDEX, TASK_INDEX]
         .iter()
         .map(|&name| {
@@ -252,8 +285,10 @@ pub fn from_batch(batch: &RecordBatch, chunk: usize, out: &mut Vec<Frame>) -> Re
         if !s.iter().chain(&a).all(|v| v.is_finite()) {
             return Err(format!("row {i}: a non-finite state or action value"));
         }
-        let (image, image_name) =
-            image_at(image, i).map_err(|e| format!("row {i}: '{IMAGE}': {e}"))?;
+        let (image, image_name) = match image {
+            Some(column) => image_at(column, i).map_err(|e| format!("row {i}: '{IMAGE}': {e}"))?,
+            None => Default::default(),
+        };
         let (goal, goal_name) = image_at(goal, i).map_err(|e| format!("row {i}: '{GOAL}': {e}"))?;
         out.push(Frame {
             state: s.try_into().expect("checked length"),

@@ -2,13 +2,15 @@
 //!
 //! Every row is checked against the episodes table and LeRobot's own clock rule
 //! (`timestamp = frame_index / fps` within [`TIMESTAMP_TOLERANCE_S`]); the images' bytes are
-//! written as they are when they are JPEG, and re-encoded otherwise.
+//! written as they are when they are JPEG, and re-encoded otherwise. A current image stored as
+//! video is decoded file by file and saved as JPEG.
 
 use std::path::{Path, PathBuf};
 
 use super::features::{self, Frame};
 use super::info::Info;
 use super::tables::{self, EpisodeRow};
+use super::videos::DecodedFiles;
 use crate::format::{ClipInfo, DatasetError, DatasetSpec, DatasetWriter, Manifest, SampleRow};
 
 /// LeRobot's `tolerance_s` for matching a frame's timestamp.
@@ -131,6 +133,8 @@ fn copy_rows(
 ) -> Result<(), DatasetError> {
     let z = ds.info.zeromimic();
     let size = ds.info.image_size();
+    let video = ds.info.image_is_video();
+    let mut videos = DecodedFiles::default();
     let mut pending: Vec<Frame> = Vec::new();
     let mut episode = 0usize;
     let mut global = 0i64;
@@ -138,7 +142,7 @@ fn copy_rows(
     for path in &ds.data_files {
         let mut frames = Vec::new();
         for batch in tables::read_table(path)? {
-            features::from_batch(&batch, z.chunk, &mut frames)
+            features::from_batch(&batch, z.chunk, !video, &mut frames)
                 .map_err(|m| DatasetError::parquet(path, m))?;
         }
         for frame in frames {
@@ -146,6 +150,9 @@ fn copy_rows(
             global += 1;
             pending.push(frame);
             if pending.len() as i64 == ds.episodes[episode].length {
+                if video {
+                    frames_from_video(ds, episode, &mut videos, &mut pending)?;
+                }
                 let clip = z.clips[episode].clone();
                 let task = ds.episodes[episode].task.clone();
                 write_episode(writer, path, clip, task, std::mem::take(&mut pending), size)?;
@@ -163,6 +170,40 @@ fn copy_rows(
                 ds.episodes.len()
             ),
         });
+    }
+    Ok(())
+}
+
+/// Fills each frame's image from the episode's video: the frame shown at the episode's
+/// `from_timestamp` plus the row's `timestamp`, as LeRobot reads it, within its tolerance.
+fn frames_from_video(
+    ds: &LerobotDataset,
+    episode: usize,
+    videos: &mut DecodedFiles,
+    frames: &mut [Frame],
+) -> Result<(), DatasetError> {
+    let episodes = ds.root.join(super::EPISODES_DIR);
+    let span = ds.episodes[episode]
+        .video
+        .ok_or_else(|| DatasetError::Field {
+            path: episodes.clone(),
+            field: format!("videos/{}/from_timestamp", features::IMAGE),
+            message: format!("missing for episode {episode}, whose current image is video"),
+        })?;
+    let template = ds.info.video_path.as_deref().unwrap_or_default();
+    let file = videos.get(&ds.root, template, &span, ds.info.image_size())?;
+    for f in frames {
+        let t = span.from_timestamp + f64::from(f.timestamp);
+        let jpeg = file.at(t, TIMESTAMP_TOLERANCE_S).ok_or_else(|| {
+            DatasetError::video(
+                &file.path,
+                format!(
+                    "no frame at {t:.4} s (episode {episode}, frame {}) within {TIMESTAMP_TOLERANCE_S} s",
+                    f.frame_index
+                ),
+            )
+        })?;
+        f.image = std::sync::Arc::new(jpeg.to_vec());
     }
     Ok(())
 }

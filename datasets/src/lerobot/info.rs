@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::{INFO_FILE, features};
 use crate::format::{ClipInfo, DatasetError};
 use crate::taxonomy::Skill;
+use crate::video::Codec;
 use zm_core::action::ActionRepr;
 
 /// The LeRobot format version this build writes and reads.
@@ -17,6 +18,7 @@ pub const CODEBASE_VERSION: &str = "v3.0";
 pub const CHUNKS_SIZE: u64 = 1000;
 /// A data file is closed at the first episode boundary after this size, LeRobot's default.
 pub const DATA_FILE_MB: u64 = 100;
+/// A video file is closed at the first episode boundary after this size.
 pub const VIDEO_FILE_MB: u64 = 200;
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 
@@ -189,12 +191,20 @@ impl Info {
             let Some(have) = self.features.get(name) else {
                 return Err((format!("features.{name}"), "missing".into()));
             };
-            if have.dtype == "video" {
+            let as_video = have.dtype == "video" && want.dtype == "image";
+            if as_video && name != features::IMAGE {
                 return Err((
                     format!("features.{name}"),
-                    "is stored as video, which this build does not decode; \
-                     export it with `--video none` (images in the parquet)"
-                        .into(),
+                    format!(
+                        "is stored as video; this build reads only {} as video",
+                        features::IMAGE
+                    ),
+                ));
+            }
+            if as_video && self.video_path.is_none() {
+                return Err((
+                    "video_path".into(),
+                    format!("missing, but {name} is stored as video"),
                 ));
             }
             let shape_ok = match want.shape.as_slice() {
@@ -209,7 +219,7 @@ impl Info {
                 }
                 _ => have.shape == want.shape,
             };
-            if have.dtype != want.dtype || !shape_ok {
+            if (have.dtype != want.dtype && !as_video) || !shape_ok {
                 return Err((
                     format!("features.{name}"),
                     format!(
@@ -228,11 +238,30 @@ impl Info {
             .expect("Info::read checks the zeromimic block")
     }
 
+    /// Whether the current image is stored as video (else as images in the parquet).
+    pub fn image_is_video(&self) -> bool {
+        self.features[features::IMAGE].dtype == "video"
+    }
+
     /// `[width, height]` of the current-image feature.
     pub fn image_size(&self) -> (u32, u32) {
         let s = &self.features[features::IMAGE].shape;
         (s[1] as u32, s[0] as u32)
     }
+}
+
+/// A video feature's `info` block, as LeRobot reads it from the stream.
+pub fn video_info(codec: Codec, size: (u32, u32), fps: u32) -> serde_json::Value {
+    serde_json::json!({
+        "video.height": size.1,
+        "video.width": size.0,
+        "video.codec": codec.ffmpeg_name(),
+        "video.pix_fmt": "yuv420p",
+        "video.is_depth_map": false,
+        "video.fps": fps,
+        "video.channels": 3,
+        "has_audio": false,
+    })
 }
 
 /// `data/chunk-XXX/file-XXX.parquet` and its episode-metadata sibling for one file index.

@@ -8,6 +8,9 @@
 //!   meta/tasks.parquet                      the narrations (LeRobot's tasks)
 //!   meta/episodes/chunk-000/file-000.parquet  one row per clip: length, rows, data file
 //!   data/chunk-000/file-000.parquet         one row per sample (a new file past 100 MB)
+//!   videos/observation.images.current/chunk-000/file-000.mp4
+//!                                           with `--video h264|av1`: the current image, episodes
+//!                                           one after another (a new file past 200 MB)
 //! ```
 //!
 //! Features: `observation.state` (the 6-D wrist pose in the current camera frame),
@@ -26,6 +29,7 @@ mod import;
 mod info;
 mod stats;
 mod tables;
+mod videos;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -34,6 +38,7 @@ pub use export::{ExportSummary, VideoMode, export};
 pub use features::{ACTION, ACTION_IS_PAD, GOAL, IMAGE, SOURCE_FRAME, STATE};
 pub use import::{LerobotDataset, TIMESTAMP_TOLERANCE_S, import};
 pub use info::{CODEBASE_VERSION, Feature, Info, ZeromimicInfo};
+pub use videos::{JPEG_QUALITY, VIDEO_PATH, VideoSpan};
 
 use crate::format::DatasetError;
 

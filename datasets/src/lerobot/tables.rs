@@ -7,15 +7,17 @@ use std::sync::Arc;
 
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::cast::AsArray;
-use arrow_array::types::Int64Type;
-use arrow_array::{Array, ArrayRef, Int64Array, RecordBatch, StringArray};
+use arrow_array::types::{Float64Type, Int64Type};
+use arrow_array::{Array, ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::Compression;
 use parquet::file::properties::WriterProperties;
 
+use super::features::IMAGE;
 use super::info::file_path;
+use super::videos::VideoSpan;
 use super::{EPISODES_DIR, TASKS_FILE};
 use crate::format::DatasetError;
 
@@ -30,6 +32,19 @@ pub struct EpisodeRow {
     /// `[from, to)` in the dataset's global `index`.
     pub from_index: i64,
     pub to_index: i64,
+    /// Where the current-image frames are, when that feature is video.
+    pub video: Option<VideoSpan>,
+}
+
+/// The episodes table's columns for a video feature, as LeRobot names them.
+fn video_columns() -> [String; 4] {
+    [
+        "chunk_index",
+        "file_index",
+        "from_timestamp",
+        "to_timestamp",
+    ]
+    .map(|c| format!("videos/{IMAGE}/{c}"))
 }
 
 const INT_COLUMNS: [&str; 8] = [
@@ -52,7 +67,6 @@ pub fn write_episodes(root: &Path, episodes: &[EpisodeRow]) -> Result<(), Datase
             .iter()
             .map(|c| Field::new(*c, DataType::Int64, true)),
     );
-    let schema = Arc::new(Schema::new(fields));
     let mut tasks = ListBuilder::new(StringBuilder::new()).with_field(element);
     for e in episodes {
         tasks.values().append_value(&e.task);
@@ -61,7 +75,7 @@ pub fn write_episodes(root: &Path, episodes: &[EpisodeRow]) -> Result<(), Datase
     let int = |get: &dyn Fn(&EpisodeRow) -> i64| {
         Arc::new(Int64Array::from_iter_values(episodes.iter().map(get))) as ArrayRef
     };
-    let columns: Vec<ArrayRef> = vec![
+    let mut columns: Vec<ArrayRef> = vec![
         Arc::new(tasks.finish()),
         int(&|e| e.episode_index),
         int(&|e| e.length),
@@ -72,6 +86,26 @@ pub fn write_episodes(root: &Path, episodes: &[EpisodeRow]) -> Result<(), Datase
         int(&|_| 0),
         int(&|_| 0),
     ];
+    let spans: Option<Vec<VideoSpan>> = episodes.iter().map(|e| e.video).collect();
+    if let Some(spans) = spans.filter(|s| !s.is_empty()) {
+        let [chunk, file, from, to] = video_columns();
+        fields.push(Field::new(chunk, DataType::Int64, true));
+        fields.push(Field::new(file, DataType::Int64, true));
+        fields.push(Field::new(from, DataType::Float64, true));
+        fields.push(Field::new(to, DataType::Float64, true));
+        let float = |get: fn(&VideoSpan) -> f64| {
+            Arc::new(Float64Array::from_iter_values(spans.iter().map(get))) as ArrayRef
+        };
+        columns.push(Arc::new(Int64Array::from_iter_values(
+            spans.iter().map(|s| s.chunk_index),
+        )));
+        columns.push(Arc::new(Int64Array::from_iter_values(
+            spans.iter().map(|s| s.file_index),
+        )));
+        columns.push(float(|s| s.from_timestamp));
+        columns.push(float(|s| s.to_timestamp));
+    }
+    let schema = Arc::new(Schema::new(fields));
     let batch = RecordBatch::try_new(schema.clone(), columns)
         .map_err(|e| DatasetError::parquet(&path, e))?;
     write_table(&path, schema, &batch)
@@ -99,6 +133,7 @@ pub fn read_episodes(root: &Path) -> Result<Vec<EpisodeRow>, DatasetError> {
             let tasks = batch
                 .column_by_name("tasks")
                 .and_then(|c| c.as_list_opt::<i32>());
+            let spans = read_spans(&path, &batch)?;
             for i in 0..batch.num_rows() {
                 let task = tasks
                     .filter(|t| !t.is_null(i))
@@ -117,12 +152,65 @@ pub fn read_episodes(root: &Path) -> Result<Vec<EpisodeRow>, DatasetError> {
                     data_file: 0,
                     from_index: from.value(i),
                     to_index: to.value(i),
+                    video: spans.as_ref().map(|s| s[i]),
                 });
             }
         }
     }
     rows.sort_by_key(|r| r.episode_index);
     Ok(rows)
+}
+
+/// The video columns of one batch of the episodes table, when it has them: all four, no nulls,
+/// finite non-negative times with `from ≤ to`.
+fn read_spans(path: &Path, batch: &RecordBatch) -> Result<Option<Vec<VideoSpan>>, DatasetError> {
+    let names = video_columns();
+    if batch.column_by_name(&names[0]).is_none() {
+        return Ok(None);
+    }
+    let int = |name: &str| -> Result<&Int64Array, DatasetError> {
+        batch
+            .column_by_name(name)
+            .and_then(|c| c.as_primitive_opt::<Int64Type>())
+            .filter(|a| a.null_count() == 0)
+            .ok_or_else(|| field(path, name, "missing, or not a non-null int64 column"))
+    };
+    let float = |name: &str| -> Result<&Float64Array, DatasetError> {
+        batch
+            .column_by_name(name)
+            .and_then(|c| c.as_primitive_opt::<Float64Type>())
+            .filter(|a| a.null_count() == 0)
+            .ok_or_else(|| field(path, name, "missing, or not a non-null float64 column"))
+    };
+    let (chunk, file) = (int(&names[0])?, int(&names[1])?);
+    let (from, to) = (float(&names[2])?, float(&names[3])?);
+    (0..batch.num_rows())
+        .map(|i| {
+            let span = VideoSpan {
+                chunk_index: chunk.value(i),
+                file_index: file.value(i),
+                from_timestamp: from.value(i),
+                to_timestamp: to.value(i),
+            };
+            let ok = span.from_timestamp.is_finite()
+                && span.to_timestamp.is_finite()
+                && 0.0 <= span.from_timestamp
+                && span.from_timestamp <= span.to_timestamp;
+            if ok {
+                Ok(span)
+            } else {
+                Err(field(
+                    path,
+                    &names[2],
+                    format!(
+                        "row {i}: {} s to {} s is not a span of a video",
+                        span.from_timestamp, span.to_timestamp
+                    ),
+                ))
+            }
+        })
+        .collect::<Result<_, _>>()
+        .map(Some)
 }
 
 pub fn write_tasks(root: &Path, tasks: &[String]) -> Result<(), DatasetError> {

@@ -3,7 +3,8 @@
 usage: python check_export.py DATASET_DIR EXPECTED_JSON
 
 EXPECTED_JSON (written by the Rust test from the curated dataset) holds the frame and episode
-counts, the chunk, and the first sample's state, action, padding and image pixels. The script:
+counts, the chunk, the first sample's state, action and padding, the pixels of a few frames
+with the tolerance they must meet, and the script:
   1. loads the dataset with `LeRobotDataset(repo_id, root=DIR)`;
   2. compares its length, episode count and first frame with EXPECTED_JSON;
   3. runs one LeRobot ACT training step (LeRobot's normalizer from the exported stats.json) on a
@@ -44,14 +45,24 @@ action_err = float(np.abs(action.reshape(-1) - np.array(expected["action"])).max
 pad = item["action_is_pad"].numpy().astype(bool).tolist()
 if pad != expected["action_is_pad"]:
     failures.append(f"action_is_pad {pad}, expected {expected['action_is_pad']}")
-image = item["observation.images.current"].numpy()  # [3, H, W] in [0, 1]
-ours = np.array(expected["image"], dtype=np.float64).reshape(image.shape[1], image.shape[2], 3)
-image_err = np.abs(image.transpose(1, 2, 0) - ours / 255.0)
+# The Rust test states the tolerance: two JPEG decoders (PIL's and the image crate's) round a
+# pixel differently, and a video adds its codec's loss and FFmpeg's chroma upsampling.
+# Mean and 99th-percentile error bounds: a lossy codec may miss a lone pixel on a sharp edge by
+# far more than it misses the frame.
+mean_tol, p99_tol = expected["image_tolerance"]
+image_mean_err, image_p99_err, image_max_err = 0.0, 0.0, 0.0
+for check in expected["images"]:
+    image = ds[check["index"]]["observation.images.current"].numpy()  # [3, H, W] in [0, 1]
+    ours = np.array(check["pixels"], dtype=np.float64).reshape(image.shape[1], image.shape[2], 3)
+    err = np.abs(image.transpose(1, 2, 0) - ours / 255.0)
+    p99 = float(np.quantile(err, 0.99))
+    if err.mean() > mean_tol or p99 > p99_tol:
+        failures.append(f"frame {check['index']}: image error mean {err.mean():.4f} p99 {p99:.4f}")
+    image_mean_err = max(image_mean_err, float(err.mean()))
+    image_p99_err = max(image_p99_err, p99)
+    image_max_err = max(image_max_err, float(err.max()))
 if state_err > 0 or action_err > 0:
     failures.append(f"state error {state_err}, action error {action_err}: values must be bit-equal")
-# Two JPEG decoders (PIL's libjpeg and the image crate's) may round a pixel differently.
-if image_err.mean() > 1.0 / 255.0 or image_err.max() > 8.0 / 255.0:
-    failures.append(f"image error mean {image_err.mean():.4f} max {image_err.max():.4f}")
 ts_err = max(abs(float(ds[i]["timestamp"]) - float(ds[i]["frame_index"]) / ds.fps) for i in range(min(len(ds), 50)))
 if ts_err > 1e-4:
     failures.append(f"timestamp off frame_index / fps by {ts_err}")
@@ -96,8 +107,11 @@ print(json.dumps({
     "keys": sorted(k for k in item.keys()),
     "state_max_abs_error": state_err,
     "action_max_abs_error": action_err,
-    "image_mean_abs_error": float(image_err.mean()),
-    "image_max_abs_error": float(image_err.max()),
+    "images_checked": [c["index"] for c in expected["images"]],
+    "image_mean_abs_error": image_mean_err,
+    "image_p99_abs_error": image_p99_err,
+    "image_max_abs_error": image_max_err,
+    "video_keys": list(ds.meta.video_keys),
     "timestamp_max_error": ts_err,
     "act_train_step_loss": float(loss.item()),
     "act_loss_parts": {k: float(v) for k, v in parts.items()},

@@ -15,7 +15,9 @@ pub struct ExportArgs {
     /// The LeRobot dataset directory to write; it appears only when complete.
     pub out: PathBuf,
     /// How images are stored. `none`: as `image` features, the frames' JPEG bytes inside the
-    /// parquet (mp4 video is not built in this version).
+    /// parquet (lossless: the curated JPEGs as they are). `h264` or `av1`: the current image as
+    /// mp4 video under `videos/` (yuv420p, a keyframe every 2 frames, as LeRobot encodes;
+    /// lossy), the goal image staying in the parquet since it is constant per episode.
     #[arg(long, value_enum, default_value = "none")]
     pub video: VideoMode,
     /// Replace OUT if it exists.
@@ -25,7 +27,8 @@ pub struct ExportArgs {
 
 #[derive(Args)]
 pub struct ImportArgs {
-    /// The LeRobot v3.0 dataset (with the `zeromimic` block `export-lerobot` writes).
+    /// The LeRobot v3.0 dataset (with the `zeromimic` block `export-lerobot` writes). A
+    /// current image stored as H.264 or AV1 video is decoded and saved as JPEG.
     pub src: PathBuf,
     /// The curated dataset directory to write; it appears only when complete.
     pub out: PathBuf,
@@ -128,7 +131,14 @@ pub fn inspect(dir: &Path, json: bool) -> Result<()> {
         z.action_repr, z.chunk, z.stride
     );
     for (name, f) in &ds.info.features {
-        println!("  {name:<28} {:<8} {:?}", f.dtype, f.shape);
+        let codec = f
+            .info
+            .as_ref()
+            .and_then(|i| i.get("video.codec"))
+            .and_then(|c| c.as_str())
+            .map(|c| format!(" ({c})"))
+            .unwrap_or_default();
+        println!("  {name:<28} {:<8} {:?}{codec}", f.dtype, f.shape);
     }
     let shown: Vec<&str> = ds.tasks.iter().take(5).map(String::as_str).collect();
     println!(
