@@ -7,6 +7,7 @@ mod fuzz_epic;
 mod fuzz_formats;
 mod fuzz_hands;
 mod fuzz_lerobot;
+mod fuzz_video;
 mod lerobot_format;
 mod lerobot_video;
 mod synth_curate;

@@ -30,6 +30,7 @@ pub fn read_video(
 ) -> Result<VideoInfo, DatasetError> {
     let fail = |m: &dyn std::fmt::Display| DatasetError::video(path, m);
     let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
+    super::boxes::check(&bytes).map_err(|e| fail(&e))?;
     // re_mp4 is a third-party parser of untrusted bytes: a panic inside it is this file's error.
     let mp4 = std::panic::catch_unwind(|| Mp4::read_bytes(&bytes))
         .map_err(|_| fail(&"the mp4 reader failed on this file"))?
@@ -56,6 +57,9 @@ pub fn read_video(
             )));
         }
     };
+    if track.samples.is_empty() {
+        return Err(fail(&"the video track holds no frames"));
+    }
     let timescale = track.timescale.max(1) as f64;
     let mut samples = Vec::with_capacity(track.samples.len());
     for s in &track.samples {

@@ -10,6 +10,7 @@
 //! A keyframe every [`VideoSettings::keyframe_interval`] frames bounds what a random read must
 //! decode; LeRobot's encoder uses 2 for training-time access.
 
+mod boxes;
 mod decode;
 mod encode;
 mod yuv;
