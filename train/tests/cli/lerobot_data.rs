@@ -1,5 +1,6 @@
 //! `--data` naming a LeRobot v3.0 dataset: it is imported into the run folder, trains, and a
-//! resumed run reuses the import; a v2.1 dataset stops the run with LeRobot's conversion command.
+//! resumed run reuses the import; one whose current image is H.264 video trains on the decoded
+//! frames; a v2.1 dataset stops the run with LeRobot's conversion command.
 
 use zm_datasets::lerobot::{self, VideoMode};
 
@@ -82,4 +83,34 @@ fn a_v21_lerobot_dataset_is_refused_with_the_conversion_command() {
         "act",
     );
     fails_with(&args, "convert_dataset_v21_to_v30");
+}
+
+#[test]
+fn an_h264_lerobot_export_trains_on_its_decoded_frames() {
+    let root = tempfile::tempdir().unwrap();
+    let curated = dataset(root.path(), &TinySpec::default());
+    let exported = root.path().join("lerobot-h264");
+    lerobot::export(
+        curated.as_ref(),
+        &exported,
+        VideoMode::H264,
+        false,
+        &|_, _| {},
+    )
+    .unwrap();
+    let config = write_tiny_config(root.path(), "");
+    let out = root.path().join("out");
+    let mut args = train_args(
+        exported.to_str().unwrap(),
+        out.to_str().unwrap(),
+        config.to_str().unwrap(),
+        "act",
+    );
+    args.extend(["--max-steps", "1"]);
+    let run = run(&args);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let a = zm_datasets::format::DatasetReader::open(curated.as_ref()).unwrap();
+    let b = zm_datasets::format::DatasetReader::open(&out.join("lerobot-import/dataset")).unwrap();
+    assert_eq!(a.len(), b.len(), "every sample imported from the video");
+    b.verify().unwrap();
 }
