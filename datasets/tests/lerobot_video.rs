@@ -26,13 +26,7 @@ fn scene(seed: u32) -> RgbImage {
 }
 
 fn mean_abs_error(a: &RgbImage, b: &RgbImage) -> f64 {
-    let sum: u64 = a
-        .as_raw()
-        .iter()
-        .zip(b.as_raw())
-        .map(|(p, q)| u64::from(p.abs_diff(*q)))
-        .sum();
-    sum as f64 / a.as_raw().len() as f64
+    zm_test_support::mean_abs_difference(a.as_raw(), b.as_raw())
 }
 
 fn export(tmp: &Path, clips: usize, mode: VideoMode) -> (std::path::PathBuf, std::path::PathBuf) {

@@ -117,14 +117,26 @@ impl Taxonomy {
             .unwrap_or_else(|e| unreachable!("the shipped taxonomy parses: {e}"))
     }
 
+    /// Parses a mapping; every skill it lists needs at least one verb (a rule with none would
+    /// match no narration, silently).
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ReadError> {
-        toml::from_str(text).map_err(|e| {
+        let taxonomy: Self = toml::from_str(text).map_err(|e| {
             let field = e
                 .span()
                 .map(|s| format!("bytes {}..{}", s.start, s.end))
                 .unwrap_or_default();
             ReadError::field(path, field, e.message())
-        })
+        })?;
+        for (skill, rule) in &taxonomy.skills {
+            if !rule.verbs.iter().any(|v| !v.trim().is_empty()) {
+                return Err(ReadError::field(
+                    path,
+                    format!("skills.{skill}.verbs"),
+                    "empty: a skill needs at least one verb",
+                ));
+            }
+        }
+        Ok(taxonomy)
     }
 
     pub fn read(path: &Path) -> Result<Self, ReadError> {
@@ -200,6 +212,14 @@ mod tests {
             Skill::SlideOpening
         );
         assert!("juggling".parse::<Skill>().is_err());
+    }
+
+    #[test]
+    fn a_skill_without_verbs_is_refused_by_field() {
+        let err = Taxonomy::from_toml("[skills.pouring]\nverbs = [\" \"]", Path::new("my.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("my.toml") && err.contains("verbs"), "{err}");
     }
 
     #[test]

@@ -21,13 +21,7 @@ fn scene(k: u32, w: u32, h: u32) -> RgbImage {
 }
 
 fn mean_abs_error(a: &RgbImage, b: &RgbImage) -> f64 {
-    let sum: u64 = a
-        .as_raw()
-        .iter()
-        .zip(b.as_raw())
-        .map(|(p, q)| u64::from(p.abs_diff(*q)))
-        .sum();
-    sum as f64 / a.as_raw().len() as f64
+    zm_test_support::mean_abs_difference(a.as_raw(), b.as_raw())
 }
 
 fn round_trip(codec: Codec) {
