@@ -27,11 +27,25 @@ pub fn pose_to_colmap(t_cw: &Pose) -> [f64; 7] {
     [q.w, q.i, q.j, q.k, t.x, t.y, t.z]
 }
 
+/// The most iterations the nearest-rotation search takes. nalgebra's `Rotation3::from_matrix`
+/// iterates until its step is below machine epsilon, with no bound, and on some near-rotations
+/// the step never gets there: a parsed grasp file hung in it (`fuzz_graspnet_npy`). Matrices
+/// that converge do so within a few dozen steps, so the bound leaves their result unchanged.
+const NEAREST_ROTATION_STEPS: usize = 10_000;
+
 /// A pose from a position and a rotation matrix (re-orthonormalized, since detector output and
 /// JSON round trips are not exactly orthonormal).
 pub fn pose_from_matrix(position: Vector3<f64>, rotation: &Matrix3<f64>) -> Pose {
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(rotation));
-    Isometry3::from_parts(Translation3::from(position), rotation)
+    let nearest = Rotation3::from_matrix_eps(
+        rotation,
+        f64::EPSILON,
+        NEAREST_ROTATION_STEPS,
+        Rotation3::identity(),
+    );
+    Isometry3::from_parts(
+        Translation3::from(position),
+        UnitQuaternion::from_rotation_matrix(&nearest),
+    )
 }
 
 /// Euler angles as scipy's `as_euler('xyz')` (extrinsic x, then y, then z):
