@@ -27,25 +27,34 @@ pub fn pose_to_colmap(t_cw: &Pose) -> [f64; 7] {
     [q.w, q.i, q.j, q.k, t.x, t.y, t.z]
 }
 
-/// The most iterations the nearest-rotation search takes. nalgebra's `Rotation3::from_matrix`
-/// iterates until its step is below machine epsilon, with no bound, and on some near-rotations
-/// the step never gets there: a parsed grasp file hung in it (`fuzz_graspnet_npy`). Matrices
-/// that converge do so within a few dozen steps, so the bound leaves their result unchanged.
-const NEAREST_ROTATION_STEPS: usize = 10_000;
+/// The most sweeps the SVD of [`nearest_rotation`] takes (a 3×3 converges in a handful).
+const SVD_SWEEPS: usize = 100;
+
+/// The rotation nearest to `m` (in the Frobenius norm): `U·Vᵀ` of its SVD, with the sign of the
+/// weakest direction flipped if that is a reflection. nalgebra's `Rotation3::from_matrix`
+/// iterates without bound, and on a near-rotation from a damaged grasp file it never returned
+/// (`fuzz_graspnet_npy`); the SVD here is bounded, and a matrix it cannot factor falls back to
+/// the closed-form quaternion of the matrix.
+pub fn nearest_rotation(m: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    let closed_form =
+        || UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*m));
+    let Some(svd) = nalgebra::SVD::try_new(*m, true, true, f64::EPSILON, SVD_SWEEPS) else {
+        return closed_form();
+    };
+    let (Some(mut u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return closed_form();
+    };
+    // Singular values come sorted, largest first: column 2 is the weakest direction.
+    if (u * v_t).determinant() < 0.0 {
+        u.column_mut(2).neg_mut();
+    }
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(u * v_t))
+}
 
 /// A pose from a position and a rotation matrix (re-orthonormalized, since detector output and
 /// JSON round trips are not exactly orthonormal).
 pub fn pose_from_matrix(position: Vector3<f64>, rotation: &Matrix3<f64>) -> Pose {
-    let nearest = Rotation3::from_matrix_eps(
-        rotation,
-        f64::EPSILON,
-        NEAREST_ROTATION_STEPS,
-        Rotation3::identity(),
-    );
-    Isometry3::from_parts(
-        Translation3::from(position),
-        UnitQuaternion::from_rotation_matrix(&nearest),
-    )
+    Isometry3::from_parts(Translation3::from(position), nearest_rotation(rotation))
 }
 
 /// Euler angles as scipy's `as_euler('xyz')` (extrinsic x, then y, then z):
@@ -78,6 +87,22 @@ pub fn rotation_distance(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f6
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn half_turns_and_noisy_near_half_turns_come_back() {
+        // An exact half turn about z, and the same with detector-like noise on every entry.
+        let half = Matrix3::new(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0);
+        let noise = Matrix3::from_fn(|r, c| 2e-4 * (((3 * r + c) as f64) * 0.7).sin());
+        for (m, tolerance) in [(half, 1e-12), (half + noise, 1e-3)] {
+            let pose = pose_from_matrix(Vector3::zeros(), &m);
+            let angle = pose
+                .rotation
+                .angle_to(&UnitQuaternion::from_rotation_matrix(
+                    &Rotation3::from_matrix_unchecked(half),
+                ));
+            assert!(angle < tolerance, "{angle} rad from the half turn");
+        }
+    }
 
     #[test]
     fn colmap_round_trip_maps_points_as_colmap_does() {
