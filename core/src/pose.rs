@@ -48,7 +48,12 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> UnitQuaternion<f64> {
     if (u * v_t).determinant() < 0.0 {
         u.column_mut(2).neg_mut();
     }
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(u * v_t))
+    let nearest = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(u * v_t));
+    if nearest.coords.iter().all(|c| c.is_finite()) {
+        nearest
+    } else {
+        closed_form()
+    }
 }
 
 /// A pose from a position and a rotation matrix (re-orthonormalized, since detector output and

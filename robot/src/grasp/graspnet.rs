@@ -70,7 +70,18 @@ impl GraspGroupSource {
             file: file.to_string(),
             message,
         };
-        let npy = NpyFile::new(bytes).map_err(|e| format(format!("bad NPY header: {e}")))?;
+        // npyz allocates the header's declared length before reading it: check it fits first.
+        if let Some(declared) = npy_header_len(bytes).filter(|&n| n > bytes.len()) {
+            return Err(format(format!(
+                "the NPY header declares {declared} bytes, the file holds {}",
+                bytes.len()
+            )));
+        }
+        // npyz multiplies the declared shape out unchecked (an overflow panics in debug builds):
+        // its panic is this file's error.
+        let npy = std::panic::catch_unwind(|| NpyFile::new(bytes))
+            .map_err(|_| format("bad NPY header: its shape overflows".into()))?
+            .map_err(|e| format(format!("bad NPY header: {e}")))?;
         let shape = npy.shape().to_vec();
         let rows = match shape.as_slice() {
             [n, 17] => *n,
@@ -91,7 +102,11 @@ impl GraspGroupSource {
             return Err(format("expected a plain float dtype".into()));
         };
         let size = type_str.size_field() as usize;
-        let expected = rows as usize * GRASP_GROUP_COLUMNS * size;
+        // The dtype's size is the file's word: a huge one must not overflow the product.
+        let expected = (rows as usize)
+            .checked_mul(GRASP_GROUP_COLUMNS)
+            .and_then(|n| n.checked_mul(size))
+            .ok_or_else(|| format(format!("dtype {type_str} is too wide")))?;
         // The header is followed by the data; a short file is refused before reading it.
         if bytes.len() < expected {
             return Err(format(format!(
@@ -119,6 +134,22 @@ impl GraspGroupSource {
     }
 }
 
+/// The NPY header's declared end (magic, version, length field and header), when the file
+/// starts like an NPY file: version 1 has a 2-byte length, versions 2 and 3 a 4-byte one.
+fn npy_header_len(bytes: &[u8]) -> Option<usize> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    match bytes[6] {
+        1 => Some(10 + usize::from(u16::from_le_bytes([bytes[8], bytes[9]]))),
+        _ if bytes.len() >= 12 => {
+            let n = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+            Some(12usize.saturating_add(n as usize))
+        }
+        _ => None,
+    }
+}
+
 fn parse_row(file: &str, row: usize, v: &[f64]) -> Result<GraspCandidate, GraspGroupError> {
     let err = |field: &'static str, message: String| GraspGroupError::Row {
         file: file.to_string(),
@@ -143,6 +174,9 @@ fn parse_row(file: &str, row: usize, v: &[f64]) -> Result<GraspCandidate, GraspG
     }
     let t = Vector3::new(v[13], v[14], v[15]);
     let t_c_tcp: Pose = pose_from_matrix(t, &(r * grasp_to_tcp_axes()));
+    if !t_c_tcp.rotation.coords.iter().all(|c| c.is_finite()) {
+        return Err(err("rotation", "has no nearest rotation".into()));
+    }
     Ok(GraspCandidate {
         t_c_tcp,
         width,
