@@ -105,6 +105,18 @@ pub fn figure_lines(log: &str) -> Vec<&str> {
         .collect()
 }
 
+/// The mean absolute difference of two equal-length byte buffers (two images' pixels, in levels
+/// of 255): the error measure of the lossy round trips.
+pub fn mean_abs_difference(a: &[u8], b: &[u8]) -> f64 {
+    assert_eq!(a.len(), b.len(), "buffers of different lengths");
+    let sum: u64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| u64::from(p.abs_diff(*q)))
+        .sum();
+    sum as f64 / a.len().max(1) as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,16 +130,4 @@ mod tests {
         );
         assert_eq!(summary(""), "skipped: 0; ISA paths run: none recorded");
     }
-}
-
-/// The mean absolute difference of two equal-length byte buffers (two images' pixels, in levels
-/// of 255): the error measure of the lossy round trips.
-pub fn mean_abs_difference(a: &[u8], b: &[u8]) -> f64 {
-    assert_eq!(a.len(), b.len(), "buffers of different lengths");
-    let sum: u64 = a
-        .iter()
-        .zip(b)
-        .map(|(p, q)| u64::from(p.abs_diff(*q)))
-        .sum();
-    sum as f64 / a.len().max(1) as f64
 }
