@@ -214,9 +214,12 @@ pub fn to_batch(
     let ints = |get: fn(&Frame) -> i64| {
         Arc::new(Int64Array::from_iter_values(frames.iter().map(get))) as ArrayRef
     };
-    let mut columns: Vec<ArrayRef> = vec![
-        Arc::new(state.finish()),
-        images(&|f| f.image.as_slice(), &|f| f.image_name.as_str()),
+    let mut columns: Vec<ArrayRef> = vec![Arc::new(state.finish())];
+    // A current image stored as video has no column.
+    if schema.column_with_name(IMAGE).is_some() {
+        columns.push(images(&|f| f.image.as_slice(), &|f| f.image_name.as_str()));
+    }
+    columns.extend([
         images(&|f| f.goal.as_slice(), &|f| f.goal_name.as_str()),
         Arc::new(action.finish()),
         Arc::new(is_pad.finish()),
@@ -228,10 +231,7 @@ pub fn to_batch(
         ints(|f| f.episode_index),
         ints(|f| f.index),
         ints(|f| f.task_index),
-    ];
-    if schema.column_with_name(IMAGE).is_none() {
-        columns.remove(1);
-    }
+    ]);
     RecordBatch::try_new(schema.clone(), columns)
 }
 

@@ -10,7 +10,6 @@ use openh264::encoder::{
     BitRate, Encoder as H264Encoder, EncoderConfig as H264Config, FrameRate, FrameType,
     IntraFramePeriod, QpRange, RateControlMode, VuiConfig,
 };
-use openh264::formats::YUVBuffer;
 use rav1e::prelude::{
     ChromaSampling, ColorDescription, ColorPrimaries, Config as Av1Config, Context as Av1Context,
     EncoderConfig as Av1EncoderConfig, EncoderStatus, FrameType as Av1FrameType,
@@ -155,13 +154,12 @@ impl VideoWriter {
                 ),
             ));
         }
-        let yuv = Yuv420::from_rgb(image);
         let frame = self.sent;
         self.sent += 1;
         match &mut self.backend {
             Backend::H264(encoder) => {
-                let buffer =
-                    YUVBuffer::from_vec([yuv.y, yuv.u, yuv.v].concat(), yuv.width, yuv.height);
+                // OpenH264 takes its own buffer: converted once, straight into it.
+                let buffer = Yuv420::buffer(image);
                 let stream = encoder
                     .encode(&buffer)
                     .map_err(|e| DatasetError::video(&self.path, e))?;
@@ -184,6 +182,7 @@ impl VideoWriter {
                 self.bytes += bytes.len() as u64;
             }
             Backend::Av1(context) => {
+                let yuv = Yuv420::from_rgb(image);
                 let mut f = context.new_frame();
                 let planes = [
                     (&yuv.y, yuv.width),

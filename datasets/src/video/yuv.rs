@@ -27,7 +27,7 @@ impl Yuv420 {
     /// sides must be even (4:2:0 has no half chroma sample).
     pub fn from_rgb(image: &RgbImage) -> Self {
         let (width, height) = (image.width() as usize, image.height() as usize);
-        let buffer = YUVBuffer::from_rgb8_source(RgbSliceU8::new(image.as_raw(), (width, height)));
+        let buffer = Self::buffer(image);
         Self {
             width,
             height,
@@ -35,6 +35,12 @@ impl Yuv420 {
             u: buffer.u().to_vec(),
             v: buffer.v().to_vec(),
         }
+    }
+
+    /// The same conversion into OpenH264's packed buffer, which its encoder reads directly.
+    pub fn buffer(image: &RgbImage) -> YUVBuffer {
+        let size = (image.width() as usize, image.height() as usize);
+        YUVBuffer::from_rgb8_source(RgbSliceU8::new(image.as_raw(), size))
     }
 }
 
